@@ -1,0 +1,10 @@
+"""lem-soccer core: the science of Asada et al. 1996, with no web or thread code.
+
+Importing ``core`` registers the Gymnasium environment ``LemSoccer-v0``.
+"""
+import gymnasium as _gym
+
+__version__ = "0.1.0"
+
+if "LemSoccer-v0" not in _gym.registry:
+    _gym.register(id="LemSoccer-v0", entry_point="core.env:LemSoccerEnv")

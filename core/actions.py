@@ -1,0 +1,144 @@
+"""The 9 actions of paper 4.1(b) and the state-change action of paper 4.2.
+
+An action primitive sends Forward (+1), Stop (0) or Back (-1) to each of the two
+wheel motors: 3 x 3 = 9. Index ``a = 3 * left + right`` with F, S, B = 0, 1, 2, so
+``FF`` = 0 and ``BB`` = 8. An *action* repeats its primitive, one 33 ms video frame
+at a time, until the mapped state changes (Section 4.2: the cure for the
+state-action deviation problem); a cap ends actions that never change the state
+(stop-stop with a resting ball). The number of primitives is reported, never learned from.
+
+``ActionRunner`` runs this on N fields at once: every field has its own action in
+flight, all fields advance one primitive per ``step()``, and the fields whose action
+ended are reported together.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .params import ActionParams, Params
+from .world import GOAL, NONE, OUT, World
+
+MOTOR = ("F", "S", "B")
+MOTOR_COMMAND = np.array([1, 0, -1])
+N_ACTIONS = 9
+LEFT_COMMAND = MOTOR_COMMAND[np.arange(N_ACTIONS) // 3]
+RIGHT_COMMAND = MOTOR_COMMAND[np.arange(N_ACTIONS) % 3]
+ACTION_LABELS = tuple(MOTOR[a // 3] + MOTOR[a % 3] for a in range(N_ACTIONS))
+
+
+def action_index(left: str, right: str) -> int:
+    """'F','S','B' per wheel -> action index."""
+    return MOTOR.index(left) * 3 + MOTOR.index(right)
+
+
+@dataclass
+class ActionEnd:
+    """Fields whose action ended in one ``step()``, with what the learner needs."""
+
+    idx: np.ndarray          # field indices
+    state: np.ndarray        # state when the action began
+    action: np.ndarray
+    next_state: np.ndarray
+    outcome: np.ndarray      # world.NONE / GOAL / OUT
+    truncated: np.ndarray    # attempt hit its primitive cap (no goal, not out)
+    primitives: np.ndarray   # primitives this action took
+
+    @property
+    def terminated(self) -> np.ndarray:
+        return self.outcome != NONE
+
+    @property
+    def attempt_over(self) -> np.ndarray:
+        return self.terminated | self.truncated
+
+
+class ActionRunner:
+    """World + mapper + the repeat-until-the-state-changes action, for N fields."""
+
+    def __init__(self, world: World, mapper, params: Params | None = None):
+        self.world = world
+        self.mapper = mapper
+        self.params = params or Params()
+        self.ap: ActionParams = self.params.actions
+        n = world.n
+        self.n = n
+        self.state = np.zeros(n, dtype=np.int64)
+        self.action = np.full(n, -1, dtype=np.int64)
+        self.start_state = np.zeros(n, dtype=np.int64)
+        self.action_primitives = np.zeros(n, dtype=np.int64)
+        self.attempt_primitives = np.zeros(n, dtype=np.int64)
+        self.attempt_actions = np.zeros(n, dtype=np.int64)
+        self.total_primitives = 0
+        self.last_outcome = np.zeros(n, dtype=np.int8)
+
+    def place(self, idx, robot_xy, robot_theta, ball_xy, ball_v=None) -> np.ndarray:
+        """Start a new attempt on fields idx at the given poses; returns their states."""
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        robot_xy = np.atleast_2d(robot_xy)
+        ball_xy = np.atleast_2d(ball_xy)
+        robot_theta = np.atleast_1d(robot_theta)
+        for j, i in enumerate(idx):
+            v = (0.0, 0.0) if ball_v is None else np.atleast_2d(ball_v)[j]
+            self.world.place(int(i), robot_xy[j], float(robot_theta[j]), ball_xy[j], v)
+        self.mapper.reset(self.world, idx)
+        self.state[idx] = self.mapper.map(self.world, idx)
+        self.action[idx] = -1
+        self.action_primitives[idx] = 0
+        self.attempt_primitives[idx] = 0
+        self.attempt_actions[idx] = 0
+        self.last_outcome[idx] = NONE
+        return self.state[idx].copy()
+
+    def begin(self, idx, actions) -> None:
+        """Give fields idx a new action each (0..8)."""
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        actions = np.atleast_1d(np.asarray(actions, dtype=np.int64))
+        if np.any((actions < 0) | (actions >= N_ACTIONS)):
+            raise ValueError("action out of range 0..8")
+        self.action[idx] = actions
+        self.start_state[idx] = self.state[idx]
+        self.action_primitives[idx] = 0
+        self.attempt_actions[idx] += 1
+
+    def step(self) -> ActionEnd:
+        """One primitive on every field with an action in flight."""
+        active = self.action >= 0
+        a = np.where(active, self.action, 4)  # 4 = SS for idle fields
+        all_active = bool(active.all())
+        frozen_v = None if all_active else self.world.ball_v.copy()
+        outcome = self.world.step(LEFT_COMMAND[a], RIGHT_COMMAND[a], None if all_active else active)
+        if frozen_v is not None:
+            self.world.ball_v[~active] = frozen_v[~active]
+        outcome = np.where(active, outcome, NONE).astype(np.int8)
+        new_state = self.mapper.map(self.world)
+        self.action_primitives += active
+        self.attempt_primitives += active
+        self.total_primitives += int(active.sum())
+        truncated = active & (outcome == NONE) & (self.attempt_primitives >= self.ap.max_primitives_per_attempt)
+        done = active & ((new_state != self.start_state) | (outcome != NONE) | truncated
+                         | (self.action_primitives >= self.ap.max_primitives_per_action))
+        self.state = new_state
+        idx = np.flatnonzero(done)
+        end = ActionEnd(idx=idx, state=self.start_state[idx].copy(), action=self.action[idx].copy(),
+                        next_state=new_state[idx].copy(), outcome=outcome[idx], truncated=truncated[idx],
+                        primitives=self.action_primitives[idx].copy())
+        self.action[idx] = -1
+        self.last_outcome[idx] = outcome[idx]
+        return end
+
+    def run_action(self, idx, actions) -> ActionEnd:
+        """Begin actions on fields idx and step until every one of them has ended
+        (other fields stand still). Used by the single-field environment."""
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        self.begin(idx, actions)
+        parts = []
+        pending = set(int(i) for i in idx)
+        while pending:
+            end = self.step()
+            if len(end.idx):
+                parts.append(end)
+                pending.difference_update(int(i) for i in end.idx)
+        return ActionEnd(*(np.concatenate([getattr(p, f) for p in parts])
+                           for f in ("idx", "state", "action", "next_state", "outcome", "truncated", "primitives")))
