@@ -349,6 +349,8 @@ def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,
     {method: [count per k]}, "max_steps": ..., "seeds": ...}``.  Fits use only k whose
     median is not censored: for every method a linear and an exponential fit (the
     paper: LEM ~ linear, no-LEM ~ exponential in k) plus a diagnostic power law.
+    ``lem_schedule_end``: per k, median step of the last LEM shift over the runs that
+    passed all k sets before the search ended (None if none did).
     ``progress``: optional callable receiving one message per (method, n).
     """
     ns = [int(n) for n in ns]
@@ -362,15 +364,17 @@ def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,
     for mi, method in enumerate(METHODS):
         if method not in methods:
             continue
-        meds, cens, mcens = [], [], []
+        meds, cens, mcens, sched = [], [], [], []
         for n in ns:
-            steps, flags = [], []
+            steps, flags, ends = [], [], []
             for i in range(seeds):
                 ss = np.random.SeedSequence(seed, spawn_key=(n, mi, i))
                 r = search_time(n, method, np.random.Generator(np.random.PCG64(ss)),
                                 max_steps=max_steps, after_last=after_last)
                 steps.append(r["steps"])
                 flags.append(r["censored"])
+                if len(r["shifts"]) == depth(n):  # LEM passed all k sets (step 5: terminate)
+                    ends.append(r["shifts"][-1])
             med = float(np.median(steps))
             if progress is not None:
                 progress(f"{method:6s} n={n:2d} k={depth(n):2d}: median {med:.0f} "
@@ -378,13 +382,14 @@ def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,
             meds.append(med)
             cens.append(int(sum(flags)))
             mcens.append(med >= max_steps)
+            sched.append(float(np.median(ends)) if ends else None)
         out[method] = meds
         censored[method] = cens
         median_censored[method] = mcens
+        if method == "lem":
+            out["lem_schedule_end"] = sched
     fits = {}
-    for method in out:
-        if method == "k":
-            continue
+    for method in median_censored:
         pts = [(k, y) for k, y, c in zip(out["k"], out[method], median_censored[method]) if not c]
         kk = [p[0] for p in pts]
         yy = [p[1] for p in pts]
