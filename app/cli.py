@@ -8,6 +8,7 @@ import sys
 # Each module in app/commands/ exposes register(subparsers) and sets func on its parser.
 COMMANDS = [
     "trace",
+    "train",
     "gridworld",
 ]
 

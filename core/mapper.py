@@ -43,80 +43,78 @@ def to_camera(points, centre, fwd, right):
 def project_features(robot_xy, robot_theta, ball_xy, fp: FieldParams, cam: CameraParams,
                      sp: StateParams) -> dict[str, np.ndarray]:
     """Exact pinhole features of ball and goal for poses (vectorised over N fields)."""
-    robot_xy = np.atleast_2d(np.asarray(robot_xy, dtype=float))
-    ball_xy = np.atleast_2d(np.asarray(ball_xy, dtype=float))
-    n = robot_xy.shape[0]
+    robot_xy = np.asarray(robot_xy, dtype=float).reshape(-1, 2)
+    ball_xy = np.asarray(ball_xy, dtype=float).reshape(-1, 2)
+    theta = np.asarray(robot_theta, dtype=float).reshape(-1)
     f = cam.focal_px
     half_w, half_h = cam.width / 2.0, cam.height_px / 2.0
     k = cam.tan_half_fov
-    centre, fwd, right = camera_frame(robot_xy, robot_theta, cam)
+    c, s = np.cos(theta), np.sin(theta)
+    cx = robot_xy[:, 0] + cam.forward_offset * c
+    cy = robot_xy[:, 1] + cam.forward_offset * s
 
-    # ball: a sphere of radius r resting on the floor; its image is (nearly) a disc
+    # ball: a sphere of radius r resting on the floor; its image is (nearly) a disc.
+    # camera lateral x = rel . (sin, -cos), depth z = rel . (cos, sin)
     r = fp.ball_radius
-    bx, bz = to_camera(ball_xy, centre, fwd, right)
-    zsafe = np.where(bz > cam.near, bz, 1.0)
-    u = f * bx / zsafe
-    rad = f * r / zsafe
-    v = f * (cam.height - r) / zsafe  # below the horizon, px
+    dx = ball_xy[:, 0] - cx
+    dy = ball_xy[:, 1] - cy
+    bx = dx * s - dy * c
+    bz = dx * c + dy * s
+    front = bz > cam.near + r
+    inv_z = 1.0 / np.where(front, bz, 1.0)
+    u = f * bx * inv_z
+    rad = f * r * inv_z
+    v = f * (cam.height - r) * inv_z  # below the horizon, px
     vis_w = np.minimum(u + rad, half_w) - np.maximum(u - rad, -half_w)
-    ball_seen = (bz > cam.near + r) & (vis_w >= sp.min_visible_px) & (v - rad < half_h)
-    ball_x = u / half_w
-    ball_d = 2.0 * rad
+    ball_seen = front & (vis_w >= sp.min_visible_px) & (v - rad < half_h)
 
     # goal: a blue panel goal_width x goal_height on the top line; clip the floor
-    # segment between its posts to the view wedge z > near, |x| <= k z
+    # segment between its posts to the view wedge z >= near, |x| <= k z
     g = fp.goal_width / 2.0
-    h = fp.half
-    a = np.broadcast_to(np.array([-g, h]), (n, 2))
-    b = np.broadcast_to(np.array([g, h]), (n, 2))
-    ax, az = to_camera(a, centre, fwd, right)
-    bxg, bzg = to_camera(b, centre, fwd, right)
-    t_lo = np.zeros(n)
-    t_hi = np.ones(n)
+    dy = fp.half - cy
+    dxa = -g - cx
+    dxb = g - cx
+    ax = dxa * s - dy * c
+    az = dxa * c + dy * s
+    bxg = dxb * s - dy * c
+    bzg = dxb * c + dy * s
+    t_lo = np.zeros_like(ax)
+    t_hi = np.ones_like(ax)
     for g0, g1 in ((cam.near - az, cam.near - bzg),            # near - z <= 0
                    (ax - k * az, bxg - k * bzg),              # x - k z <= 0
                    (-ax - k * az, -bxg - k * bzg)):           # -x - k z <= 0
-        d = g1 - g0
-        # g0 + t d <= 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_star = np.where(d != 0, -g0 / np.where(d != 0, d, 1.0), 0.0)
-        inc = d > 0
-        dec = d < 0
-        flat_bad = (d == 0) & (g0 > 0)
-        t_hi = np.where(inc, np.minimum(t_hi, t_star), t_hi)
-        t_lo = np.where(dec, np.maximum(t_lo, t_star), t_lo)
-        t_hi = np.where(flat_bad, -1.0, t_hi)
+        d = g1 - g0  # g0 + t d <= 0
+        nz = d != 0
+        t_star = -g0 / np.where(nz, d, 1.0)
+        np.minimum(t_hi, np.where(d > 0, t_star, 1.0), out=t_hi)
+        np.maximum(t_lo, np.where(d < 0, t_star, 0.0), out=t_lo)
+        t_hi[~nz & (g0 > 0)] = -1.0
     ok = t_hi > t_lo
-    x1 = ax + t_lo * (bxg - ax)
-    z1 = az + t_lo * (bzg - az)
-    x2 = ax + t_hi * (bxg - ax)
-    z2 = az + t_hi * (bzg - az)
-    z1 = np.where(ok, np.maximum(z1, cam.near), 1.0)
-    z2 = np.where(ok, np.maximum(z2, cam.near), 1.0)
+    ex, ez = bxg - ax, bzg - az
+    x1 = ax + t_lo * ex
+    z1 = np.where(ok, np.maximum(az + t_lo * ez, cam.near), 1.0)
+    x2 = ax + t_hi * ex
+    z2 = np.where(ok, np.maximum(az + t_hi * ez, cam.near), 1.0)
     u1 = f * x1 / z1
     u2 = f * x2 / z2
     top = fp.goal_height - cam.height  # goal top above the camera, m
-
-    def side_height(z):
-        return np.minimum(f * top / z, half_h) + np.minimum(f * cam.height / z, half_h)
-
-    h1, h2 = side_height(z1), side_height(z2)
-    swap = u1 > u2
-    uL, uR = np.where(swap, u2, u1), np.where(swap, u1, u2)
-    hL, hR = np.where(swap, h2, h1), np.where(swap, h1, h2)
-    goal_seen = ok & ((uR - uL) >= sp.min_visible_px)
-    hmax = np.maximum(hL, hR)
+    h1 = np.minimum(f * top / z1, half_h) + np.minimum(f * cam.height / z1, half_h)
+    h2 = np.minimum(f * top / z2, half_h) + np.minimum(f * cam.height / z2, half_h)
+    # the segment runs from the left post (t=0) to the right post (t=1) in the world;
+    # seen from the field, the world's left post is on the image's left (u1 < u2)
+    goal_seen = ok & ((u2 - u1) >= sp.min_visible_px)
+    hmax = np.maximum(h1, h2)
     return {
         "ball_seen": ball_seen,
-        "ball_x": np.where(ball_seen, ball_x, 0.0),
-        "ball_d": np.where(ball_seen, ball_d, 0.0),
+        "ball_x": np.where(ball_seen, u / half_w, 0.0),
+        "ball_d": np.where(ball_seen, 2.0 * rad, 0.0),
         "goal_seen": goal_seen,
-        "goal_x": np.where(goal_seen, (uL + uR) / (2.0 * half_w), 0.0),
+        "goal_x": np.where(goal_seen, (u1 + u2) / (2.0 * half_w), 0.0),
         "goal_h": np.where(goal_seen, hmax, 0.0),
-        "goal_o": np.where(goal_seen, (hR - hL) / np.where(hmax > 0, hmax, 1.0), 0.0),
+        "goal_o": np.where(goal_seen, (h2 - h1) / np.where(hmax > 0, hmax, 1.0), 0.0),
         # the true side of each object, used only to seed the lost-side memory at a reset
         "ball_side": np.where(bx < 0, -1, 1).astype(np.int8),
-        "goal_side": np.where(0.5 * (ax + bxg) < 0, -1, 1).astype(np.int8),
+        "goal_side": np.where(ax + bxg < 0, -1, 1).astype(np.int8),
     }
 
 

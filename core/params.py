@@ -120,8 +120,8 @@ class ActionParams:
 class LearningParams:
     gamma: float = 0.8
     "Discount factor (paper 4.1c: 0.8)."
-    alpha: float = 0.25
-    "chosen: learning rate; the paper gives 0.25 for its grid world (5.3) and none for the soccer task."
+    alpha: float = 0.05
+    "chosen: learning rate; the paper gives none for the soccer task (0.25 for its grid world, 5.3); a small step averages the aliased, stochastic transitions."
     reward_goal: float = 1.0
     "Reward when the ball is kicked into the goal, 0 otherwise (paper 4.1c)."
     dt: int = 3000
