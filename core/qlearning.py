@@ -92,6 +92,8 @@ def load_qtable_bytes(data: bytes) -> np.ndarray:
     """Parse and validate an .npz Q-table from bytes (allow_pickle=False)."""
     if len(data) > MAX_QTABLE_BYTES:
         raise ValueError(f"file larger than {MAX_QTABLE_BYTES} bytes")
+    if not data.startswith(b"PK\x03\x04"):
+        raise ValueError("not an .npz file (an .npz is a zip archive)")
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             if "q" not in z.files:

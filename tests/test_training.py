@@ -1,0 +1,58 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from core.training import TrainConfig, Trainer
+
+
+def test_same_seed_same_qtable():
+    a = Trainer(TrainConfig(steps=60_000, fields=64, dt=500, seed=3))
+    b = Trainer(TrainConfig(steps=60_000, fields=64, dt=500, seed=3))
+    a.run()
+    b.run()
+    np.testing.assert_array_equal(a.q, b.q)
+    c = Trainer(TrainConfig(steps=60_000, fields=64, dt=500, seed=4))
+    c.run()
+    assert not np.array_equal(a.q, c.q)
+
+
+def test_lem_training_learns_and_shifts():
+    t = Trainer(TrainConfig(steps=600_000, fields=256, dt=1000, alpha=0.25, seed=0))
+    s = t.run()
+    assert s["goals"] > 0
+    assert s["stage"] >= 2 and s["shifts"]
+    assert t.q.max() > 0.5  # shooting from a near goal is learned
+    assert t.metrics and {"delta_q", "epsilon", "sum_max_q", "stage"} <= set(t.metrics[0])
+
+
+def test_bad_config_is_refused():
+    for bad in (dict(alpha=0.0), dict(gamma=1.0), dict(curriculum="nope"), dict(dt=0), dict(mapper="x"),
+                dict(stop_after=4)):
+        with pytest.raises(ValueError):
+            TrainConfig(**bad).validate()
+
+
+def test_train_command_writes_its_files(tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "app.cli", "train", "--steps", "50000", "--fields", "64", "--dt", "500",
+                        "--out", str(out), "--json", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert {"steps", "wall_s", "steps_per_s", "stage", "shifts"} <= set(summary)
+    assert summary["steps"] >= 50000
+    with np.load(out / "qtable.npz", allow_pickle=False) as z:
+        assert z["q"].shape == (319, 9)
+        assert z["labels"].shape == (319,)
+    for name in ("qtable.csv", "metrics.csv", "config.json"):
+        assert (out / name).exists()
+    assert len((out / "qtable.csv").read_text().splitlines()) == 320
+
+
+def test_train_command_rejects_bad_flags(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "app.cli", "train", "--alpha", "2", "--out", str(tmp_path / "x")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "alpha" in r.stderr
+    assert not (tmp_path / "x").exists()
