@@ -1,0 +1,309 @@
+"""What the background worker drives: the learner (a core ``Trainer``) and, in watch
+mode, optionally a fixed policy on its own field (``PolicyPlayer``).
+
+No threads here: ``Session`` is owned by one worker thread (app/worker.py), which is
+the only caller of its methods. Settings fall into three kinds:
+
+* ``EXPERIMENT`` (curriculum, seed, mapper, noise): a new experiment, fresh Q-table;
+* ``LAYOUT`` (fields, mode): the trainer is rebuilt but keeps what was learned
+  (Q-table, LEM stage, counters, learning curve), so a student can train fast and
+  then watch the result;
+* ``LIVE`` (alpha, gamma, dt): applied to the running trainer at once.
+
+``policy`` only picks who drives in watch mode.
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections import deque
+
+import numpy as np
+
+from core.actions import LEFT_COMMAND, RIGHT_COMMAND, ActionEnd
+from core.mapper import make_mapper
+from core.params import Params
+from core.starts import sample_anywhere
+from core.training import Trainer, TrainConfig
+from core.world import GOAL, NONE, OUT, World
+
+from .settings import TrainSettings
+
+EXPERIMENT = ("curriculum", "seed", "mapper", "noise")
+LAYOUT = ("fields", "mode")
+LIVE = ("alpha", "gamma", "dt")
+STEP_UNITS = ("primitive", "action", "attempt")
+TRAIL_LENGTH = 90  # robot positions of field 0 kept for the fading trail (3 s of play)
+START_BATCH = 64  # watch-mode starts drawn at a time (the sequence does not depend on it)
+
+
+def train_config(s: TrainSettings) -> TrainConfig:
+    fields = 1 if s.mode == "watch" else s.fields
+    return TrainConfig(curriculum=s.curriculum, seed=s.seed, fields=fields, mapper=s.mapper, noise=s.noise,
+                       alpha=s.alpha, gamma=s.gamma, dt=s.dt).validate()
+
+
+def _mapper_options(s: TrainSettings, seed: int) -> dict:
+    if s.noise == "none":
+        return {}
+    return {"noise": s.noise, "delay_frames": 0, "rng": np.random.default_rng(seed)}
+
+
+def transplant(old: Trainer, new: Trainer) -> None:
+    """Carry what ``old`` learned into ``new`` (same experiment, other field count)."""
+    new.q[:] = old.q
+    new.curriculum.load_state_dict(old.curriculum.state_dict())
+    for name in ("primitives", "updates", "attempts", "goals", "outs", "timeouts", "recent_n", "wall_s",
+                 "_next_check"):
+        setattr(new, name, getattr(old, name))
+    new.recent = old.recent.copy()
+    new.metrics = old.metrics
+    # the first starts were drawn for stage 1 before the stage was carried over
+    new._start_attempts(np.arange(new.config.fields))
+
+
+def load_controller(name: str, params: Params):
+    """A baseline controller of core/controllers.py, or ValueError with the reason."""
+    try:
+        from core.controllers import make_controller
+    except ImportError as exc:
+        raise ValueError(f"policy {name!r} needs core.controllers, which is not available: {exc}") from None
+    return make_controller(name, params)
+
+
+def nearest_action(left: float, right: float) -> int:
+    """The action (F/S/B per wheel) nearest to continuous wheel commands in [-1, 1]."""
+    return int(3 * (1 - round(float(left))) + (1 - round(float(right))))
+
+
+def draw_start_sequence(n: int, seed: int, params: Params):
+    """The first n starts of the fixed evaluation protocol (core/evaluate.py: ball and goal
+    in view), the same for every policy; plain uniform starts if that module is missing."""
+    try:
+        from core.evaluate import draw_starts
+    except ImportError:
+        return sample_anywhere(np.random.default_rng([seed, 0]), n, params)
+    return draw_starts(n, seed, "seen", params)
+
+
+class PolicyPlayer:
+    """A fixed policy on one field of its own, no learning: one field of the evaluation
+    loop of core/evaluate.py. Action policies (greedy, uploaded, fuzzy) choose when a
+    state step begins and hold it until the mapped state changes (paper 4.2); the servo
+    controllers recompute wheel commands every primitive. Starts follow the evaluation
+    protocol's seeded sequence, so after a reset (or a change of policy) every policy
+    meets the same starts, in the same order."""
+
+    def __init__(self, settings: TrainSettings, policy: str, q: np.ndarray, params: Params):
+        self.params = params
+        self.policy = policy
+        self.q = q  # the table shown and, for greedy/uploaded, the one followed
+        self.controller = None if policy in ("greedy", "uploaded") else load_controller(policy, params)
+        if self.controller is not None:
+            self.controller.reset(1, np.random.default_rng([settings.seed, 1]))
+        self.world = World(1, params.field)
+        self.mapper = make_mapper(settings.mapper, 1, params, **_mapper_options(settings, settings.seed + 7919))
+        self.runner = self  # the snapshot reads state/action/attempt_primitives/mapper from the driver's runner
+        self.seed = settings.seed
+        self.starts = draw_start_sequence(START_BATCH, self.seed, params)
+        self.next_start = 0
+        self.state = np.zeros(1, dtype=np.int64)
+        self.action = np.full(1, -1, dtype=np.int64)
+        self.attempt_primitives = np.zeros(1, dtype=np.int64)
+        self.primitives = self.updates = self.attempts = self.goals = self.outs = self.timeouts = 0
+        self.recent: deque[int] = deque(maxlen=1000)
+        self.last_end = None
+        self.start = None
+        self._new_attempt()
+
+    def _take_start(self):
+        i = self.next_start
+        if i >= len(self.starts[2]):
+            self.starts = draw_start_sequence(2 * len(self.starts[2]), self.seed, self.params)
+        self.next_start += 1
+        return self.starts[0][i].copy(), float(self.starts[1][i]), self.starts[2][i].copy()
+
+    def _new_attempt(self, start=None) -> None:
+        self.start = start or self._take_start()
+        robot, theta, ball = self.start
+        self.world.place(0, robot, theta, ball)
+        self.mapper.reset(self.world, np.array([0]))
+        self.state[:] = self.mapper.map(self.world)
+        self.attempt_primitives[0] = 0
+        if self.controller is not None and self.controller.per_primitive:
+            self.controller.reset(1, getattr(self.controller, "rng", None))
+        self._begin_step()
+
+    def replay(self) -> None:
+        """Put robot and ball back where this attempt started."""
+        self._new_attempt(self.start)
+
+    def _begin_step(self) -> None:
+        s = int(self.state[0])
+        if self.controller is None:
+            a = int(np.argmax(self.q[s]))
+        elif self.controller.per_primitive:
+            a = -1  # chosen below, every primitive
+        else:
+            a = int(self.controller.choose(np.array([0]), np.array([s]))[0])
+        self.step_state, self.step_prims, self.chosen = s, 0, a
+
+    def step(self) -> ActionEnd:
+        s = int(self.state[0])
+        if self.chosen >= 0:
+            left, right = LEFT_COMMAND[[self.chosen]], RIGHT_COMMAND[[self.chosen]]
+            self.action[0] = self.chosen
+        else:
+            left, right = self.controller.wheels(self.world, self.mapper, np.array([0]), np.array([s]))
+            self.action[0] = nearest_action(left[0], right[0])
+        outcome = int(self.world.step(np.asarray(left, float), np.asarray(right, float))[0])
+        self.state[:] = self.mapper.map(self.world)
+        self.primitives += 1
+        self.step_prims += 1
+        self.attempt_primitives[0] += 1
+        cap = self.params.actions
+        timed_out = outcome == NONE and self.attempt_primitives[0] >= cap.max_primitives_per_attempt
+        over = outcome != NONE or timed_out
+        ended = over or int(self.state[0]) != self.step_state or self.step_prims >= cap.max_primitives_per_action
+        k = 1 if ended else 0  # ActionEnd lists the fields whose action ended: field 0 or none
+        end = ActionEnd(idx=np.zeros(k, np.int64), state=np.full(k, self.step_state), action=self.action[:k].copy(),
+                        next_state=self.state[:k].copy(), outcome=np.full(k, outcome, np.int8),
+                        truncated=np.full(k, timed_out), primitives=np.full(k, self.step_prims))
+        if not ended:
+            pass
+        elif over:
+            self.attempts += 1
+            self.goals += outcome == GOAL
+            self.outs += outcome == OUT
+            self.timeouts += bool(timed_out)
+            self.recent.append(1 if outcome == GOAL else 0)
+            self._new_attempt()
+        else:
+            self._begin_step()
+        self.last_end = end
+        return end
+
+    def success_recent(self) -> float:
+        return float(np.mean(self.recent)) if self.recent else float("nan")
+
+
+class Session:
+    """The learner, the optional watch-mode player, field 0's trail, and the settings."""
+
+    def __init__(self, settings: TrainSettings | None = None, params: Params | None = None):
+        self.params = params or Params()
+        self.settings = settings or TrainSettings()
+        self.uploaded_q: np.ndarray | None = None
+        self.trainer = Trainer(train_config(self.settings), self.params)
+        self.player: PolicyPlayer | None = None
+        self.tick = 0  # time steps (33 ms frames) of the driver shown; one per step()
+        self.trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_LENGTH)
+        self._attempt_prims = 0
+        self._build_player()
+
+    # ------------------------------------------------------------ who drives
+    @property
+    def driver(self):
+        return self.player if self.player is not None else self.trainer
+
+    @property
+    def driver_name(self) -> str:
+        return self.player.policy if self.player is not None else "learner"
+
+    def _build_player(self) -> None:
+        s = self.settings
+        if s.mode != "watch" or s.policy == "learn":
+            self.player = None
+        else:
+            q = self.uploaded_q if s.policy == "uploaded" else self.trainer.q
+            if q is None:
+                raise ValueError("policy 'uploaded' needs a Q-table: upload one first (PUT /api/qtable)")
+            self.player = PolicyPlayer(s, s.policy, q, self.params)
+        self.tick = 0
+        self.trail.clear()
+
+    # -------------------------------------------------------------- stepping
+    def step(self):
+        d = self.driver
+        end = d.step()
+        self.tick += 1
+        prims = int(d.runner.attempt_primitives[0])
+        if prims < self._attempt_prims:  # field 0 began a new attempt: a new trail
+            self.trail.clear()
+        self._attempt_prims = prims
+        xy = d.world.robot_xy[0]
+        self.trail.append((float(xy[0]), float(xy[1])))
+        return end
+
+    def step_unit(self, unit: str, limit: int = 100_000) -> int:
+        """One primitive, or until field 0's action (or attempt) has ended; returns the
+        number of time steps taken."""
+        if unit not in STEP_UNITS:
+            raise ValueError(f"unit must be one of {', '.join(STEP_UNITS)}")
+        for n in range(1, limit + 1):
+            end = self.step()
+            if unit == "primitive":
+                return n
+            hit = np.flatnonzero(end.idx == 0)
+            if len(hit) and (unit == "action" or end.attempt_over[hit[0]]):
+                return n
+        return limit
+
+    def replay(self) -> None:
+        if self.player is None:
+            raise ValueError("replay works in watch mode with a fixed policy (not while learning)")
+        self.player.replay()
+        self.trail.clear()
+
+    # -------------------------------------------------------------- settings
+    def reset(self) -> None:
+        """A new experiment from the current settings: fresh Q-table, stage 1."""
+        self.trainer = Trainer(train_config(self.settings), self.params)
+        self._build_player()
+
+    def apply(self, new: TrainSettings) -> list[str]:
+        """Apply validated settings; everything is built before anything is replaced, so a
+        failure (ValueError) leaves the session unchanged. Returns the changed names."""
+        old = self.settings
+        changed = [k for k in TrainSettings.model_fields if getattr(old, k) != getattr(new, k)]
+        if not changed:
+            return []
+        config = train_config(new)
+        trainer = self.trainer
+        if any(k in changed for k in EXPERIMENT):
+            trainer = Trainer(config, self.params)
+        elif any(k in changed for k in LAYOUT) and config.fields != trainer.config.fields:
+            trainer = Trainer(config, self.params)
+            transplant(self.trainer, trainer)
+        keep_trainer = trainer is self.trainer
+        if keep_trainer and any(k in changed for k in LIVE):
+            trainer_config = dataclasses.replace(trainer.config, alpha=new.alpha, gamma=new.gamma, dt=new.dt)
+        else:
+            trainer_config = None
+        player_was = self.player
+        self.settings, previous_trainer, self.trainer = new, self.trainer, trainer
+        try:
+            if not keep_trainer or any(k in changed for k in ("policy", "mode")):
+                self._build_player()
+        except Exception:
+            self.settings, self.trainer, self.player = old, previous_trainer, player_was
+            raise
+        if trainer_config is not None:
+            self._apply_live(trainer_config)
+        return changed
+
+    def _apply_live(self, config: TrainConfig) -> None:
+        t = self.trainer
+        dt_changed = config.dt != t.config.dt
+        t.config = config
+        cur = t.curriculum
+        cur.alpha, cur.gamma, cur.dt = config.alpha, config.gamma, config.dt
+        if dt_changed:
+            t._next_check = t.updates + config.dt
+
+    def load_qtable(self, q: np.ndarray) -> None:
+        """An uploaded table becomes the learner's Q-table and the 'uploaded' policy."""
+        self.uploaded_q = q.copy()
+        self.trainer.q[:] = q
+        if self.player is not None and self.player.policy == "uploaded":
+            self.player.q = self.uploaded_q
+

@@ -1,0 +1,130 @@
+"""Snapshots: what the servers read of the training, copied out by the worker thread.
+
+The worker publishes a new ``Snapshot`` after every watch-mode primitive and several
+times a second in fast mode; readers (FastAPI handlers, the viser updater) only ever
+read the latest one, so they never touch the live ``Trainer`` and need no lock. A
+snapshot is cheap: a few scalars, copies of small arrays (the 319 x 9 Q-table is
+23 kB), and a reference to the metrics list with its length (the trainer only
+appends to it, or replaces it with a thinned copy).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from core import states as S
+from core.actions import ACTION_LABELS
+from core.lem import ALL_SEEN
+
+
+def finite(x):
+    """JSON has no NaN: None instead."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    version: int
+    run_state: str                 # idle | running | paused
+    settings: dict
+    driver: str                    # learner, or the watch-mode policy
+    tick: int                      # time steps of the driver (one per step of all its fields)
+    steps: int                     # primitive steps summed over the driver's fields
+    updates: int
+    attempts: int
+    goals: int
+    outs: int
+    timeouts: int
+    success_recent: float
+    steps_per_s: float
+    learner: dict                  # the trainer's counters and curriculum
+    q: np.ndarray                  # (319, 9), the table shown (and followed by greedy policies)
+    start_mask: np.ndarray | None  # the current LEM set S_i (None: starts anywhere)
+    robot_xy: np.ndarray           # field 0
+    robot_theta: float
+    ball_xy: np.ndarray
+    state: int
+    action: int
+    attempt_primitives: int
+    features: dict | None          # the mapper's features of field 0 (None: not available)
+    trail: tuple
+    metrics: list = field(repr=False)
+    metrics_n: int = 0
+    message: str | None = None
+    wall_time: float = field(default_factory=time.time)
+
+    @cached_property
+    def status(self) -> dict:
+        """The JSON of ``GET /api/status`` (built once per snapshot)."""
+        s = self.state
+        a = self.action
+        return {
+            "version": self.version, "run_state": self.run_state, "mode": self.settings["mode"],
+            "driver": self.driver, "tick": self.tick, "steps": self.steps, "updates": self.updates,
+            "attempts": self.attempts, "goals": self.goals, "outs": self.outs, "timeouts": self.timeouts,
+            "success_recent": finite(self.success_recent), "steps_per_s": round(self.steps_per_s, 1),
+            "learner": self.learner,
+            "field0": {
+                "state": s, "state_label": S.LABELS[s], "action": a,
+                "action_label": ACTION_LABELS[a] if a >= 0 else None,
+                "q": [round(float(v), 6) for v in self.q[s]],
+                "robot_xy": [round(float(v), 4) for v in self.robot_xy], "robot_theta": round(self.robot_theta, 4),
+                "ball_xy": [round(float(v), 4) for v in self.ball_xy], "attempt_primitives": self.attempt_primitives,
+            },
+            "settings": self.settings, "message": self.message, "time": self.wall_time,
+        }
+
+    def metric_rows(self) -> list[dict]:
+        return self.metrics[: self.metrics_n]
+
+
+def learner_summary(trainer) -> dict:
+    cur = trainer.curriculum
+    last = cur.last
+    return {
+        "steps": int(trainer.primitives), "updates": int(trainer.updates), "attempts": int(trainer.attempts),
+        "goals": int(trainer.goals), "success_recent": finite(trainer.success_recent()),
+        "stage": int(cur.stage), "stages": int(cur.m), "converged": bool(cur.converged),
+        "shifts": [dict(x) for x in cur.shifts],
+        "delta_q": finite(last.get("delta_q")), "epsilon": finite(last.get("epsilon")),
+        "sum_max_q": float(trainer.q.max(axis=1)[ALL_SEEN].sum()),
+        "fields": int(trainer.config.fields),
+    }
+
+
+def field0_features(mapper) -> dict | None:
+    feat = getattr(mapper, "last_features", None)
+    if not feat:
+        return None
+    out = {}
+    for k, v in feat.items():
+        v = np.asarray(v)
+        if v.ndim >= 1 and len(v):
+            out[k] = v[0].item() if v.ndim == 1 else v[0].copy()
+    return out
+
+
+def take(session, version: int, run_state: str, steps_per_s: float, message: str | None = None) -> Snapshot:
+    """Copy what the views need out of the session (worker thread only)."""
+    d = session.driver
+    t = session.trainer
+    w = d.world
+    r = d.runner
+    cur = t.curriculum
+    return Snapshot(
+        version=version, run_state=run_state, settings=session.settings.model_dump(), driver=session.driver_name,
+        tick=session.tick, steps=int(d.primitives), updates=int(d.updates), attempts=int(d.attempts),
+        goals=int(d.goals), outs=int(d.outs), timeouts=int(d.timeouts), success_recent=d.success_recent(),
+        steps_per_s=steps_per_s, learner=learner_summary(t), q=d.q.copy() if hasattr(d, "q") else t.q.copy(),
+        start_mask=cur.start_mask, robot_xy=w.robot_xy[0].copy(), robot_theta=float(w.robot_theta[0]),
+        ball_xy=w.ball_xy[0].copy(), state=int(r.state[0]), action=int(r.action[0]),
+        attempt_primitives=int(r.attempt_primitives[0]), features=field0_features(r.mapper),
+        trail=tuple(session.trail), metrics=t.metrics, metrics_n=len(t.metrics), message=message,
+    )

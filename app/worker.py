@@ -1,0 +1,231 @@
+"""The background worker: one thread that owns the training session and runs it.
+
+Core has no threads; this is where they live. The servers never touch the session:
+they send commands (start, pause, resume, step, reset, settings, Q-table upload),
+which the worker runs between two primitives, and they read the latest
+``Snapshot`` (app/snapshot.py), which the worker publishes
+
+* in watch mode after every primitive, paced at ``watch_hz`` (30 Hz: one 33 ms frame
+  of the paper per real 33 ms);
+* in fast mode ``snapshot_hz`` times a second, training flat out in between (the
+  loop does nothing but ``step()`` and a check for waiting commands, so it keeps the
+  throughput of the headless ``lemsoccer train``).
+
+Run states: ``idle`` (built, never started, or just reset), ``running``, ``paused``.
+A step is allowed when not running and leaves the worker paused.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from concurrent.futures import Future
+
+import numpy as np
+from pydantic import ValidationError
+
+from . import snapshot as snap
+from .session import STEP_UNITS, Session
+from .settings import TrainSettings
+
+
+class Refused(Exception):
+    """A command the worker cannot carry out in its current state, or a bad setting;
+    the message says why. Nothing was changed."""
+
+
+class Conflict(Refused):
+    """The command does not fit the run state (e.g. step while running)."""
+
+
+class TrainingWorker:
+    def __init__(self, settings: TrainSettings | None = None, params=None, snapshot_hz: float = 5.0,
+                 watch_hz: float = 30.0):
+        self.session = Session(settings or TrainSettings(), params)
+        self.snapshot_period = 1.0 / snapshot_hz
+        self.watch_period = 1.0 / watch_hz
+        self.run_state = "idle"
+        self._commands: deque = deque()
+        self._wake = threading.Event()
+        self._stop = False
+        self._thread: threading.Thread | None = None
+        self._version = 0
+        self._rate_mark = (time.perf_counter(), 0)
+        self._next_frame = time.perf_counter()
+        self._steps_per_s = 0.0
+        self._message: str | None = None
+        self.snapshot: snap.Snapshot = snap.take(self.session, 0, self.run_state, 0.0)
+        self._listeners: list = []  # called with each new snapshot (worker thread; keep them tiny)
+
+    # ------------------------------------------------------------ lifecycle
+    def start_thread(self) -> "TrainingWorker":
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._loop, name="lemsoccer-worker", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop_thread(self, timeout: float = 5.0) -> None:
+        self._stop = True
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def on_snapshot(self, fn) -> None:
+        self._listeners.append(fn)
+
+    # ------------------------------------------------------------- commands
+    def submit(self, name: str, *args) -> Future:
+        """Queue a command; the future resolves to the snapshot after it (or raises Refused)."""
+        fut: Future = Future()
+        if not self.alive:
+            self._run_command(name, args, fut)  # no thread (tests): run it here
+        else:
+            self._commands.append((name, args, fut))
+            self._wake.set()
+        return fut
+
+    def call(self, name: str, *args, timeout: float = 60.0) -> snap.Snapshot:
+        return self.submit(name, *args).result(timeout)
+
+    def _drain(self) -> None:
+        while self._commands:
+            name, args, fut = self._commands.popleft()
+            self._run_command(name, args, fut)
+
+    def _run_command(self, name, args, fut: Future) -> None:
+        if not fut.set_running_or_notify_cancel():
+            return
+        try:
+            getattr(self, f"_cmd_{name}")(*args)
+        except Refused as exc:
+            fut.set_exception(exc)
+            return
+        except Exception as exc:  # a bug or a missing module: report it, keep serving
+            fut.set_exception(Refused(f"{name} failed: {type(exc).__name__}: {exc}"))
+            return
+        fut.set_result(self._publish())
+
+    def _cmd_start(self) -> None:
+        if self.run_state == "running":
+            raise Conflict("already running")
+        self._set_running()
+
+    def _cmd_resume(self) -> None:
+        if self.run_state == "running":
+            raise Conflict("already running")
+        if self.run_state == "idle":
+            raise Conflict("not started yet: use start")
+        self._set_running()
+
+    def _cmd_pause(self) -> None:
+        if self.run_state != "running":
+            raise Conflict(f"not running (state is {self.run_state})")
+        self.run_state = "paused"
+
+    def _cmd_step(self, unit: str = "primitive") -> None:
+        if unit not in STEP_UNITS:
+            raise Refused(f"unit must be one of {', '.join(STEP_UNITS)}")
+        if self.run_state == "running":
+            raise Conflict("pause before stepping")
+        self.session.step_unit(unit)
+        self.run_state = "paused"
+
+    def _cmd_reset(self) -> None:
+        self.session.reset()
+        self.run_state = "idle"
+        self._rate_mark = (time.perf_counter(), 0)
+        self._message = "reset"
+
+    def _cmd_replay(self) -> None:
+        try:
+            self.session.replay()
+        except ValueError as exc:
+            raise Refused(str(exc)) from None
+
+    def _cmd_settings(self, changes: dict) -> None:
+        try:
+            new = self.session.settings.merged(changes)
+        except ValidationError as exc:
+            raise Refused(validation_reason(exc)) from None
+        try:
+            changed = self.session.apply(new)
+        except (ValueError, ImportError) as exc:
+            raise Refused(str(exc)) from None
+        if changed:
+            self._rate_mark = (time.perf_counter(), self.session.driver.primitives)
+            self._message = "changed " + ", ".join(changed)
+
+    def _cmd_qtable(self, q: np.ndarray) -> None:
+        self.session.load_qtable(q)
+        self._message = "Q-table uploaded"
+
+    def _set_running(self) -> None:
+        self.run_state = "running"
+        self._rate_mark = (time.perf_counter(), self.session.driver.primitives)
+        self._next_frame = time.perf_counter()
+
+    # ----------------------------------------------------------------- loop
+    def _loop(self) -> None:
+        while not self._stop:
+            self._wake.clear()
+            self._drain()
+            if self.run_state != "running":
+                self._wake.wait(0.25)
+            elif self.session.settings.mode == "fast":
+                self._run_fast()
+            else:
+                self._run_watch()
+        self._drain()
+
+    def _run_fast(self) -> None:
+        """Train flat out for one snapshot period or until a command waits."""
+        deadline = time.perf_counter() + self.snapshot_period
+        step = self.session.step
+        clock = time.perf_counter
+        commands = self._commands
+        while not commands and not self._stop:
+            step()
+            if clock() >= deadline:
+                break
+        self._publish()
+
+    def _run_watch(self) -> None:
+        """One primitive per frame, in real time."""
+        self.session.step()
+        self._publish()
+        self._next_frame += self.watch_period
+        now = time.perf_counter()
+        if self._next_frame < now - 0.25:  # fell behind (e.g. a slow command): do not rush to catch up
+            self._next_frame = now
+        wait = self._next_frame - now
+        if wait > 0:
+            self._wake.wait(wait)
+
+    def _publish(self) -> snap.Snapshot:
+        now = time.perf_counter()
+        prims = self.session.driver.primitives
+        t0, p0 = self._rate_mark
+        if self.run_state == "running" and now - t0 >= 0.5:
+            self._steps_per_s = (prims - p0) / (now - t0)
+            self._rate_mark = (now, prims)
+        elif self.run_state != "running":
+            self._steps_per_s = 0.0
+        self._version += 1
+        s = snap.take(self.session, self._version, self.run_state, self._steps_per_s, self._message)
+        self.snapshot = s
+        for fn in self._listeners:
+            fn(s)
+        return s
+
+
+def validation_reason(exc: ValidationError) -> str:
+    parts = []
+    for e in exc.errors():
+        loc = ".".join(str(x) for x in e.get("loc", ())) or "settings"
+        parts.append(f"{loc}: {e.get('msg')}")
+    return "; ".join(parts)
