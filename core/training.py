@@ -14,13 +14,12 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from . import states as S
-from .actions import N_ACTIONS, ActionRunner
+from .fieldsim import FieldSim
 from .lem import CURRICULA, Curriculum
-from .mapper import MAPPERS, make_mapper
+from .mapper import MAPPERS
 from .params import LearningParams, Params
 from .qlearning import new_qtable, q_update
-from .starts import sample_anywhere, sample_in_states
-from .world import GOAL, OUT, World
+from .world import GOAL
 
 
 @dataclass
@@ -49,6 +48,10 @@ class TrainConfig:
     "Partial knowledge: stay in S_j after stage j (paper Fig 8 dotted lines); None: all stages."
     explore_epsilon: float = 1.0
     "Behaviour policy: probability of a random action (1.0 = random, as LEM step 4 says)."
+    workers: int = 1
+    "Processes that simulate fields (1: all in this process; 2 uses both cores of this machine)."
+    chunk: int = 16
+    "With workers > 1: primitives each worker simulates between two exchanges with the learner."
     metrics_cap: int = 20000
     "At most this many metric records are kept in memory (older ones are thinned)."
 
@@ -71,6 +74,10 @@ class TrainConfig:
             raise ValueError("fields must be in 1..65536")
         if self.delay_frames < 0 or self.delay_frames > 30:
             raise ValueError("delay_frames must be in 0..30")
+        if not 1 <= self.workers <= 64 or self.workers > self.fields:
+            raise ValueError("workers must be in 1..64 and at most fields")
+        if self.chunk < 1:
+            raise ValueError("chunk must be at least 1")
         if not 0.0 <= self.explore_epsilon <= 1.0:
             raise ValueError("explore_epsilon must be in [0, 1]")
         if self.stop_after is not None and self.curriculum == "none":
@@ -98,13 +105,10 @@ class Trainer:
         self.params = params or Params()
         c = self.config
         self.rng = np.random.default_rng(c.seed)
-        self.world = World(c.fields, self.params.field)
-        opts = {}
-        if c.noise != "none" or c.delay_frames:
-            opts = {"noise": c.noise, "delay_frames": c.delay_frames, "rng": np.random.default_rng(c.seed + 7919)}
-        self.mapper = make_mapper(c.mapper, c.fields, self.params, **opts)
-        self.start_mapper = make_mapper("geometric", 1, self.params)
-        self.runner = ActionRunner(self.world, self.mapper, self.params)
+        self._pool_of_workers = None
+        # with several workers the fields live in the worker processes (core/parallel.py)
+        self.sim = None if c.workers > 1 else FieldSim(c.fields, self.rng, self.params, c.mapper, c.noise,
+                                                       c.delay_frames, noise_rng=np.random.default_rng(c.seed + 7919))
         self.q = new_qtable()
         self.curriculum = Curriculum(c.curriculum, c.alpha, c.gamma, c.dt, c.stop_after)
         self.primitives = 0
@@ -119,68 +123,51 @@ class Trainer:
         self._next_check = c.dt
         self.wall_s = 0.0
         self.last_end = None
-        self._pool, self._pool_stage, self._pool_pos = None, 0, 0
-        self._start_attempts(np.arange(c.fields))
+        if self.sim is not None:
+            self.sim.start_attempts(np.arange(c.fields), self.curriculum.stage, self.curriculum.start_mask, self.q,
+                                c.explore_epsilon)
+
+    # the parts of the simulation the dashboard reads
+    @property
+    def world(self):
+        return None if self.sim is None else self.sim.world
+
+    @property
+    def runner(self):
+        return None if self.sim is None else self.sim.runner
+
+    @property
+    def mapper(self):
+        return None if self.sim is None else self.sim.mapper
 
     # ------------------------------------------------------------ the loop
-    def _draw_starts(self, n: int):
-        """n start situations for the current stage, taken from a pool drawn in bulk
-        (the pool is thrown away when the stage changes)."""
-        stage = self.curriculum.stage
-        if self._pool is None or self._pool_stage != stage:
-            self._pool, self._pool_stage, self._pool_pos = None, stage, 0
-        if self._pool is None or self._pool_pos + n > len(self._pool[0]):
-            size = max(n, 2048)
-            mask = self.curriculum.start_mask
-            if mask is None:
-                self._pool = sample_anywhere(self.rng, size, self.params)
-            else:
-                self._pool = sample_in_states(self.rng, size, mask, self.start_mapper, self.params)[:3]
-            self._pool_pos = 0
-        i = self._pool_pos
-        self._pool_pos += n
-        return tuple(a[i:i + n] for a in self._pool)
-
-    def _start_attempts(self, idx: np.ndarray) -> None:
-        robot, theta, ball = self._draw_starts(len(idx))
-        self.runner.place(idx, robot, theta, ball)
-        self._choose(idx)
-
-    def _choose(self, idx: np.ndarray) -> None:
-        a = self.rng.integers(N_ACTIONS, size=len(idx))
-        eps = self.config.explore_epsilon
-        if eps < 1.0:
-            greedy = self.rng.random(len(idx)) >= eps
-            if greedy.any():
-                qs = self.q[self.runner.state[idx[greedy]]]
-                a[greedy] = np.argmax(qs, axis=1)
-        self.runner.begin(idx, a)
-
     def step(self):
         """One primitive on every field; learn from every action that ended."""
         c = self.config
-        end = self.runner.step()
+        if self.sim is None:
+            raise RuntimeError("step() needs workers=1; run() trains with several workers")
+        end, codes = self.sim.step(self.curriculum.stage, self.curriculum.start_mask, self.q, c.explore_epsilon)
         self.primitives += c.fields
-        if len(end.idx):
-            r = np.where(end.outcome == GOAL, self.params.learning.reward_goal, 0.0)
-            q_update(self.q, end.state, end.action, r, end.next_state, end.terminated, c.alpha, c.gamma)
-            self.updates += len(end.idx)
-            over = end.attempt_over
-            if over.any():
-                code = np.where(end.outcome[over] == GOAL, 1, np.where(end.outcome[over] == OUT, 2, 3))
-                self._record_attempts(code)
-                self._start_attempts(end.idx[over])
-            cont = end.idx[~over]
-            if len(cont):
-                self._choose(cont)
-            if self.updates >= self._next_check:
-                rec = self.curriculum.check(self.q, self.primitives, self.updates)
-                rec["attempts"] = self.attempts
-                rec["success_recent"] = self.success_recent()
-                self._append_metric(rec)
-                self._next_check += c.dt * max(1, (self.updates - self._next_check) // c.dt + 1)
+        self.learn(end.state, end.action, end.outcome, end.next_state, codes)
         self.last_end = end
         return end
+
+    def learn(self, s, a, outcome, s_next, codes) -> None:
+        """Eqn 3 on the actions that ended in one step, then the LEM check every dt."""
+        c = self.config
+        if len(codes):
+            self._record_attempts(codes)
+        if not len(s):
+            return
+        r = np.where(outcome == GOAL, self.params.learning.reward_goal, 0.0)
+        q_update(self.q, s, a, r, s_next, outcome != 0, c.alpha, c.gamma)
+        self.updates += len(s)
+        if self.updates >= self._next_check:
+            rec = self.curriculum.check(self.q, self.primitives, self.updates)
+            rec["attempts"] = self.attempts
+            rec["success_recent"] = self.success_recent()
+            self._append_metric(rec)
+            self._next_check += c.dt * max(1, (self.updates - self._next_check) // c.dt + 1)
 
     def _record_attempts(self, code: np.ndarray) -> None:
         n = len(code)
@@ -210,6 +197,13 @@ class Trainer:
         target = self.config.steps if steps is None else self.primitives + int(steps)
         t0 = time.perf_counter()
         last = t0
+        if self.config.workers > 1:
+            from .parallel import run_parallel
+
+            try:
+                run_parallel(self, target, self.config.chunk, progress, progress_every)
+            finally:
+                self.close()
         while self.primitives < target:
             self.step()
             if progress is not None:
@@ -221,6 +215,12 @@ class Trainer:
         if progress is not None:
             progress(self)
         return self.summary()
+
+    def close(self) -> None:
+        """Stop worker processes, if any (run() does this when it returns)."""
+        if self._pool_of_workers is not None:
+            self._pool_of_workers.close()
+            self._pool_of_workers = None
 
     def summary(self) -> dict:
         return {

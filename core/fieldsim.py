@@ -1,0 +1,81 @@
+"""The simulation half of training: N fields, their starts and the behaviour policy.
+
+``FieldSim.step`` advances every field one primitive, starts a new attempt wherever one
+ended (from the current LEM set, or anywhere) and picks the next action wherever an
+action ended (random, or epsilon-greedy on a given Q-table). It does not learn: the
+learner (core/training.py) takes the returned ``ActionEnd``. With a random behaviour
+policy the simulation never reads Q, so several ``FieldSim`` can run in separate
+processes (core/parallel.py) while one learner applies their transitions in order.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .actions import N_ACTIONS, ActionRunner
+from .mapper import make_mapper
+from .params import Params
+from .starts import sample_anywhere, sample_in_states
+from .world import GOAL, OUT, World
+
+POOL_SIZE = 2048
+
+
+class FieldSim:
+    def __init__(self, n_fields: int, rng: np.random.Generator, params: Params | None = None,
+                 mapper: str = "geometric", noise: str = "none", delay_frames: int = 0,
+                 noise_rng: np.random.Generator | None = None):
+        self.params = params or Params()
+        self.n = n_fields
+        self.rng = rng
+        self.world = World(n_fields, self.params.field)
+        opts = {}
+        if noise != "none" or delay_frames:
+            opts = {"noise": noise, "delay_frames": delay_frames,
+                    "rng": noise_rng if noise_rng is not None else np.random.default_rng(0)}
+        self.mapper = make_mapper(mapper, n_fields, self.params, **opts)
+        self.start_mapper = make_mapper("geometric", 1, self.params)
+        self.runner = ActionRunner(self.world, self.mapper, self.params)
+        self._pool, self._pool_key, self._pool_pos = None, None, 0
+
+    def draw_starts(self, n: int, key, start_mask):
+        """n start situations from a pool drawn in bulk for ``key`` (the LEM stage); the pool
+        is thrown away when the key changes. start_mask None: anywhere on the field."""
+        if self._pool is None or self._pool_key != key or self._pool_pos + n > len(self._pool[0]):
+            size = max(n, POOL_SIZE)
+            if start_mask is None:
+                self._pool = sample_anywhere(self.rng, size, self.params)
+            else:
+                self._pool = sample_in_states(self.rng, size, start_mask, self.start_mapper, self.params)[:3]
+            self._pool_key, self._pool_pos = key, 0
+        i = self._pool_pos
+        self._pool_pos += n
+        return tuple(a[i:i + n] for a in self._pool)
+
+    def start_attempts(self, idx, key, start_mask, q=None, eps: float = 1.0) -> None:
+        robot, theta, ball = self.draw_starts(len(idx), key, start_mask)
+        self.runner.place(idx, robot, theta, ball)
+        self.choose(idx, q, eps)
+
+    def choose(self, idx, q=None, eps: float = 1.0) -> None:
+        a = self.rng.integers(N_ACTIONS, size=len(idx))
+        if eps < 1.0 and q is not None:
+            greedy = self.rng.random(len(idx)) >= eps
+            if greedy.any():
+                a[greedy] = np.argmax(q[self.runner.state[idx[greedy]]], axis=1)
+        self.runner.begin(idx, a)
+
+    def step(self, key, start_mask, q=None, eps: float = 1.0):
+        """One primitive everywhere. Returns (ActionEnd, attempt outcome codes) where codes
+        are 1 goal, 2 out, 3 timeout for the attempts that ended."""
+        end = self.runner.step()
+        codes = np.zeros(0, dtype=np.int8)
+        if len(end.idx):
+            over = end.attempt_over
+            if over.any():
+                o = end.outcome[over]
+                codes = np.where(o == GOAL, 1, np.where(o == OUT, 2, 3)).astype(np.int8)
+                self.start_attempts(end.idx[over], key, start_mask, q, eps)
+            cont = end.idx[~over]
+            if len(cont):
+                self.choose(cont, q, eps)
+        return end, codes
