@@ -30,7 +30,7 @@ class TrainConfig:
     "Budget in primitive steps of 33 ms, summed over fields (the paper's time axis in Fig 8)."
     seed: int = 0
     "Seed of the one random generator (starts and random actions)."
-    fields: int = 512
+    fields: int = 2048
     "Fields simulated side by side in one pymunk Space."
     mapper: str = "geometric"
     "geometric (exact projection) or vision (OpenCV image)."

@@ -26,6 +26,8 @@ def register(sub) -> None:
     p.add_argument("--stop-after", type=int, default=None, help="partial knowledge: stay in S_j after stage j")
     p.add_argument("--explore-epsilon", type=float, default=d.explore_epsilon,
                    help="probability of a random action (1.0: random behaviour, the paper's LEM)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="processes simulating fields (default 2, one per core here; same seed and workers, same Q-table)")
     p.add_argument("--out", default="runs/train", help="folder for qtable.npz, qtable.csv, metrics.csv, config.json")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -38,7 +40,7 @@ def config_from_args(args):
     return TrainConfig(curriculum=args.curriculum, steps=args.steps, seed=args.seed, fields=args.fields,
                        mapper=args.mapper, noise=args.noise, delay_frames=args.delay_frames, alpha=args.alpha,
                        gamma=args.gamma, dt=args.dt, stop_after=args.stop_after,
-                       explore_epsilon=args.explore_epsilon).validate()
+                       explore_epsilon=args.explore_epsilon, workers=args.workers).validate()
 
 
 def progress_bar(total: int, stream=sys.stderr):
