@@ -1,0 +1,160 @@
+"""The evaluation protocol: fixed seeded starts, identical counting, Wilson intervals."""
+import importlib.util
+import math
+
+import numpy as np
+import pytest
+
+from core import states as S
+from core.actions import N_ACTIONS, ActionRunner
+from core.controllers import LearnedController, make_controller
+from core.evaluate import (TIMEOUT, EvalResult, draw_starts, evaluate, run_batch, wilson_interval)
+from core.lem import ALL_SEEN
+from core.mapper import GeometricMapper
+from core.params import Params
+from core.world import GOAL, OUT, World
+
+HAS_VISION = importlib.util.find_spec("core.vision") is not None
+
+
+# ------------------------------------------------------------------ Wilson
+@pytest.mark.parametrize("k, n, lo, hi", [
+    # Newcombe (1998), Statistics in Medicine 17:857, Table I, method 3 (Wilson score)
+    (81, 263, 0.2553, 0.3662),
+    (15, 148, 0.0624, 0.1605),
+    (0, 20, 0.0, 0.1611),
+    (1, 29, 0.0061, 0.1718),
+])
+def test_wilson_interval_matches_published_values(k, n, lo, hi):
+    got = wilson_interval(k, n)
+    assert got[0] == pytest.approx(lo, abs=5e-5) and got[1] == pytest.approx(hi, abs=5e-5)
+
+
+def test_wilson_interval_is_symmetric_and_bounded():
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(1 - hi) and 0 < lo < 0.5 < hi < 1
+    assert wilson_interval(10, 10)[1] == 1.0 and wilson_interval(0, 10)[0] == 0.0
+
+
+# ------------------------------------------------------------------ starts
+def test_starts_are_seeded_prefix_stable_and_all_seen():
+    a = draw_starts(300, seed=4)
+    b = draw_starts(300, seed=4)
+    c = draw_starts(120, seed=4)
+    for x, y, z in zip(a, b, c):
+        assert np.array_equal(x, y) and np.array_equal(x[:120], z)
+    assert not np.array_equal(draw_starts(300, seed=5)[0], a[0])
+    robot, theta, ball = a
+    s = GeometricMapper(1).map_poses(robot, theta, ball)
+    assert ALL_SEEN[s].all()
+    p = Params().field
+    assert np.all(np.abs(robot) <= p.half - p.robot_length / 2) and np.all(np.abs(ball) <= p.half)
+
+
+def test_start_kinds():
+    r, t, b = draw_starts(50, seed=0, kind="anywhere")
+    assert r.shape == (50, 2) and t.shape == (50,) and b.shape == (50, 2)
+    r, t, b = draw_starts(50, seed=0, kind="lem")
+    assert ALL_SEEN[GeometricMapper(1).map_poses(r, t, b)].all()
+    with pytest.raises(ValueError):
+        draw_starts(5, kind="nowhere")
+
+
+# --------------------------------------------------------------- protocol
+def test_same_seed_same_numbers():
+    for name in ("random", "fuzzy", "servo2"):
+        a = evaluate(make_controller(name), episodes=60, seed=2).summary()
+        b = evaluate(make_controller(name), episodes=60, seed=2).summary()
+        a.pop("seconds"), b.pop("seconds")
+        assert a == b, name
+
+
+def test_batches_give_the_same_attempts():
+    c = make_controller("fuzzy")
+    one = evaluate(c, episodes=40, seed=1, max_primitives=200)
+    split = evaluate(c, episodes=40, seed=1, max_primitives=200, batch=16)
+    assert np.array_equal(one.outcome, split.outcome) and np.array_equal(one.actions, split.actions)
+
+
+def _action_runner_attempts(controller, robot, theta, ball, cap):
+    """The same attempts through ActionRunner, the learner's own loop."""
+    params = Params()
+    params = params.__class__(actions=params.actions.__class__(max_primitives_per_attempt=cap))
+    n = len(theta)
+    runner = ActionRunner(World(n), GeometricMapper(n), params)
+    idx = np.arange(n)
+    runner.place(idx, robot, theta, ball)
+    runner.begin(idx, controller.choose(idx, runner.state[idx]))
+    outcome = np.zeros(n, dtype=np.int8)
+    done = np.zeros(n, dtype=bool)
+    while not done.all():
+        end = runner.step()
+        over = end.attempt_over
+        outcome[end.idx[over]] = np.where(end.truncated[over], TIMEOUT, end.outcome[over])
+        done[end.idx[over]] = True
+        cont = end.idx[~over]
+        if len(cont):
+            runner.begin(cont, controller.choose(cont, runner.state[cont]))
+    return outcome, runner.attempt_actions.copy(), runner.attempt_primitives.copy()
+
+
+def test_counting_matches_action_runner():
+    rng = np.random.default_rng(7)
+    q = rng.random((S.N_STATES, N_ACTIONS))
+    c = LearnedController(q)
+    robot, theta, ball = draw_starts(48, seed=3)
+    cap = 300
+    got = run_batch(c, robot, theta, ball, max_primitives=cap)
+    out, actions, prims = _action_runner_attempts(c, robot, theta, ball, cap)
+    assert np.array_equal(got["outcome"], out)
+    assert np.array_equal(got["actions"], actions)
+    assert np.array_equal(got["primitives"], prims)
+
+
+def test_attempts_end_on_goal_out_or_the_cap():
+    res = evaluate(make_controller("random"), episodes=50, seed=0, max_primitives=40)
+    assert set(np.unique(res.outcome)) <= {GOAL, OUT, TIMEOUT}
+    assert res.primitives.max() <= 40
+    assert np.all(res.primitives[res.outcome == TIMEOUT] == 40)
+    assert np.all(res.actions >= 1) and np.all(res.actions <= res.primitives)
+
+
+def test_a_ball_on_the_goal_line_is_scored():
+    # robot 0.5 m below the goal mouth, facing it, ball just in front: forward scores
+    robot = np.array([[0.0, 0.6]])
+    theta = np.array([math.pi / 2])
+    ball = np.array([[0.0, 0.95]])
+    for name in ("fuzzy", "servo1", "servo2"):
+        got = run_batch(make_controller(name), robot, theta, ball)
+        assert got["outcome"][0] == GOAL, name
+        assert got["primitives"][0] < 30
+
+
+def test_summary_counts_steps_over_successes_only():
+    res = EvalResult("x", outcome=np.array([GOAL, OUT, GOAL, TIMEOUT], dtype=np.int8),
+                     actions=np.array([4, 100, 6, 300]), primitives=np.array([20, 500, 40, 1000]),
+                     start_state=np.zeros(4, dtype=np.int64))
+    s = res.summary()
+    assert s["success_rate"] == 0.5 and s["goals"] == 2 and s["outs"] == 1 and s["timeouts"] == 1
+    assert s["mean_steps"] == 5.0 and s["mean_time_steps"] == 30.0
+    assert s["ci95"] == list(wilson_interval(2, 4))
+
+
+def test_trails_are_recorded():
+    res = evaluate(make_controller("servo2"), episodes=10, seed=0, record=[0, 7])
+    for i in (0, 7):
+        t = res.trails[i]
+        assert len(t["robot"]) == res.primitives[i] + 1 == len(t["theta"])
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError):
+        evaluate(make_controller("random"), episodes=0)
+    with pytest.raises(ValueError):
+        evaluate(make_controller("random"), episodes=5, mapper="sonar")
+
+
+@pytest.mark.skipif(not HAS_VISION, reason="core.vision (the vision mapper) is not in this tree yet")
+def test_vision_mapper_runs():
+    res = evaluate(make_controller("fuzzy"), episodes=6, seed=0, mapper="vision", max_primitives=60)
+    assert res.episodes == 6
