@@ -11,6 +11,7 @@ COMMANDS = [
     "train",
     "params",
     "gridworld",
+    "serve",
 ]
 
 

@@ -1,0 +1,34 @@
+"""Dependencies of the routers: the running services, injected with ``Depends`` (tests
+replace them through ``app.dependency_overrides``)."""
+from __future__ import annotations
+
+import asyncio
+
+from fastapi import HTTPException, Request
+
+from ..services import Services
+from ..worker import Conflict, Refused, TrainingWorker
+
+COMMAND_TIMEOUT_S = 120.0  # one attempt on 4096 fields is the slowest command
+
+
+def get_services(request: Request) -> Services:
+    return request.app.state.services
+
+
+def get_worker(request: Request) -> TrainingWorker:
+    return request.app.state.services.worker
+
+
+async def run_command(worker: TrainingWorker, name: str, *args):
+    """Queue a worker command and wait for it without blocking the event loop; a refusal
+    becomes 409 (wrong run state) or 400 (bad request) with the reason."""
+    fut = worker.submit(name, *args)
+    try:
+        return await asyncio.wait_for(asyncio.wrap_future(fut), COMMAND_TIMEOUT_S)
+    except Conflict as exc:
+        raise HTTPException(status_code=409, detail=str(exc)) from None
+    except Refused as exc:
+        raise HTTPException(status_code=400, detail=str(exc)) from None
+    except asyncio.TimeoutError:
+        raise HTTPException(status_code=504, detail=f"{name} did not finish in {COMMAND_TIMEOUT_S:.0f} s") from None

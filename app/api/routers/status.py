@@ -1,0 +1,29 @@
+"""Status and configuration: what the dashboard polls and where the viser scene lives."""
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Request
+
+from ..dependencies import get_services, get_worker
+
+router = APIRouter(prefix="/api", tags=["status"])
+
+
+@router.get("/status")
+async def status(worker=Depends(get_worker)) -> dict:
+    """Run state, counters, LEM stage, and field 0: state label, action, Q(s, .), poses."""
+    return worker.snapshot.status
+
+
+@router.get("/config")
+async def config(request: Request, services=Depends(get_services)) -> dict:
+    """Ports and URLs: ``viser_url`` is the 3-D scene for the dashboard's iframe (the page
+    builds it from its own host name and ``viser_port``, which also works behind Docker)."""
+    port = services.viser_port
+    host = request.url.hostname or services.settings.host
+    return {
+        "viser_port": port,
+        "viser_url": None if port is None else f"http://{host}:{port}/",
+        "api_port": services.api_port,
+        "snapshot_hz": services.settings.snapshot_hz,
+        "watch_hz": services.settings.watch_hz,
+    }

@@ -1,0 +1,215 @@
+"""The viser GUI panel: what the robot sees and thinks, the Q-table, the curriculum, and
+controls for everything the worker accepts.
+
+Tabs:
+
+* **Robot**: the camera view (detected ball and goal outlined, mapped state written on
+  it), the current state label, Q(s, .) as bars with the action in flight marked;
+* **Q-table**: max_a Q as 11 ball x 29 goal sub-states, the current LEM set outlined;
+  a selector shows one action's Q instead;
+* **Curriculum**: the stage, Delta Q against epsilon (Eqns 5, 8), the learning curve
+  (sum of max Q over S_1 + S_2 + S_3, paper Fig 8) with the stage as a step line
+  (it jumps at the shifts), and the success rate over recent attempts;
+* **Controls**: start/pause/resume/step/reset, the settings form, Q-table download
+  and upload.
+
+GUI callbacks only queue commands to the worker; a refusal comes back as a
+notification to the client who asked. Nothing here reads the trainer directly.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import viser
+
+from core import states as S
+from core.actions import ACTION_LABELS
+from core.qlearning import load_qtable_bytes, qtable_npz_bytes
+
+from . import views
+from .session import STEP_UNITS
+from .settings import MODES, POLICIES
+from .worker import Refused
+
+HEATMAP_CHOICES = ("max", *ACTION_LABELS)
+CURVE_POINTS = 600  # at most this many points per chart (the shift records always kept)
+
+
+def curve_rows(rows: list[dict], limit: int = CURVE_POINTS) -> list[dict]:
+    if len(rows) <= limit:
+        return rows
+    keep = set(np.linspace(0, len(rows) - 1, limit).astype(int).tolist())
+    return [r for i, r in enumerate(rows) if i in keep or r.get("shifted")]
+
+
+def _nan(x):
+    return float("nan") if x is None else float(x)
+
+
+class DashboardGui:
+    def __init__(self, server: viser.ViserServer, worker, params):
+        self.server = server
+        self.worker = worker
+        self.params = params
+        self.heatmap_action: int | None = None
+        self._synced_settings: dict | None = None
+        self._stages = 3
+        gui = server.gui
+        gui.configure_theme(control_width="large")
+        self.status = gui.add_markdown("starting ...")
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Robot", viser.Icon.CAMERA):
+            self.camera = gui.add_image(views.placeholder_image(params), label="robot camera")
+            self.state_label = gui.add_text("state", initial_value="", disabled=True)
+            self.q_bars = gui.add_image(views.q_bars(np.zeros(9), -1), label="Q(s, .)  orange: chosen")
+        with tabs.add_tab("Q-table", viser.Icon.GRID_DOTS):
+            self.heatmap_choice = gui.add_dropdown("show", HEATMAP_CHOICES, initial_value="max")
+            self.heatmap = gui.add_image(views.q_heatmap(np.zeros((S.N_STATES, 9))), label="Q heatmap")
+            self.heatmap_choice.on_update(self._on_heatmap_choice)
+        with tabs.add_tab("Curriculum", viser.Icon.CHART_LINE):
+            self.stage = gui.add_markdown("")
+            empty = (np.zeros(1), np.zeros(1))
+            self.curve = gui.add_uplot(
+                data=(*empty, np.ones(1)),
+                series=({"label": "step (M)"},
+                        {"label": "sum max Q (S1+S2+S3)", "stroke": "#1f77b4", "width": 2},
+                        {"label": "stage", "stroke": "#d62728", "width": 1, "scale": "stage", "dash": [4, 4]}),
+                scales={"x": {"time": False, "auto": True}, "stage": {"auto": False, "range": [0.5, 3.5]}},
+                axes=({}, {"label": "sum max Q"}, {"side": 1, "scale": "stage", "label": "stage"}),
+                title="learning curve (Fig 8)", aspect=1.4)
+            self.dq = gui.add_uplot(
+                data=(*empty, np.zeros(1)),
+                series=({"label": "step (M)"}, {"label": "Delta Q (Eqn 5)", "stroke": "#ff7f0e", "width": 2},
+                        {"label": "epsilon (Eqn 8)", "stroke": "#2ca02c", "width": 2}),
+                scales={"x": {"time": False, "auto": True}},
+                title="Delta Q vs epsilon", aspect=1.6)
+        with tabs.add_tab("Controls", viser.Icon.ADJUSTMENTS):
+            self._add_controls(gui)
+
+    # ------------------------------------------------------------- controls
+    def _add_controls(self, gui) -> None:
+        row = gui.add_button_group("run", ("start", "pause", "resume", "reset"))
+        row.on_click(lambda e: self._send(e, e.target.value))
+        self.step_unit = gui.add_dropdown("step unit", STEP_UNITS, initial_value="primitive")
+        step = gui.add_button("step", icon=viser.Icon.PLAYER_TRACK_NEXT)
+        step.on_click(lambda e: self._send(e, "step", self.step_unit.value))
+        replay = gui.add_button("replay this start", hint="watch mode with a fixed policy: same start again")
+        replay.on_click(lambda e: self._send(e, "replay"))
+        s = self.worker.snapshot.settings
+        with gui.add_folder("settings"):
+            self.inputs = {
+                "mode": gui.add_dropdown("mode", MODES, initial_value=s["mode"]),
+                "policy": gui.add_dropdown("policy (watch)", POLICIES, initial_value=s["policy"]),
+                "curriculum": gui.add_dropdown("curriculum", ("lem-goal-size", "lem-ball-position", "none"),
+                                               initial_value=s["curriculum"]),
+                "alpha": gui.add_number("alpha", s["alpha"], min=1e-4, max=1.0, step=1e-3),
+                "gamma": gui.add_number("gamma", s["gamma"], min=0.01, max=0.99, step=0.01),
+                "dt": gui.add_number("dt", s["dt"], min=1, max=10_000_000, step=1),
+                "seed": gui.add_number("seed", s["seed"], min=0, max=2**32 - 1, step=1),
+                "mapper": gui.add_dropdown("mapper", ("geometric", "vision"), initial_value=s["mapper"]),
+                "noise": gui.add_dropdown("noise", ("none", "paper"), initial_value=s["noise"]),
+                "fields": gui.add_number("fields (fast)", s["fields"], min=1, max=4096, step=1),
+            }
+            apply = gui.add_button("apply settings", icon=viser.Icon.CHECK)
+            apply.on_click(self._on_apply)
+        with gui.add_folder("Q-table file"):
+            download = gui.add_button("download qtable.npz", icon=viser.Icon.DOWNLOAD)
+            download.on_click(self._on_download)
+            upload = gui.add_upload_button("upload qtable.npz", icon=viser.Icon.UPLOAD, mime_type=".npz")
+            upload.on_upload(self._on_upload)
+
+    def _send(self, event, command: str, *args) -> None:
+        fut = self.worker.submit(command, *args)
+        client = event.client
+
+        def done(f) -> None:
+            exc = f.exception()
+            if exc is not None and client is not None:
+                client.add_notification(f"{command} refused", str(exc), auto_close_seconds=5.0, color="red")
+
+        fut.add_done_callback(done)
+
+    def _on_apply(self, event) -> None:
+        changes = {}
+        for name, h in self.inputs.items():
+            v = h.value
+            if name in ("dt", "seed", "fields"):
+                v = int(round(v))
+            changes[name] = v
+        self._send(event, "settings", changes)
+
+    def _on_download(self, event) -> None:
+        snap = self.worker.snapshot
+        data = qtable_npz_bytes(snap.q, meta={"settings": snap.settings, "steps": snap.steps})
+        if event.client is not None:
+            event.client.send_file_download("qtable.npz", data)
+
+    def _on_upload(self, event) -> None:
+        f = event.target.value
+        try:
+            q = load_qtable_bytes(f.content)
+        except ValueError as exc:
+            if event.client is not None:
+                event.client.add_notification("upload refused", str(exc), auto_close_seconds=6.0, color="red")
+            return
+        self._send(event, "qtable", q)
+
+    def _on_heatmap_choice(self, _event) -> None:
+        v = self.heatmap_choice.value
+        self.heatmap_action = None if v == "max" else ACTION_LABELS.index(v)
+        self.update_heatmap(self.worker.snapshot)
+
+    # --------------------------------------------------------------- update
+    def update_fast(self, snap, camera_view: np.ndarray) -> None:
+        """What changes every frame: status, camera, state, Q(s, .)."""
+        st = snap.status
+        lr = st["learner"]
+        succ = st["success_recent"]
+        self.status.content = (
+            f"**{st['run_state']}** · {st['mode']} · {st['driver']}  \n"
+            f"tick {st['tick']:,} · steps {st['steps']:,} · {st['steps_per_s']:,.0f} steps/s  \n"
+            f"stage {lr['stage']}/{max(lr['stages'], 1)} · attempts {st['attempts']:,} · goals {st['goals']:,}"
+            f" · success {'-' if succ is None else f'{100 * succ:.0f}%'}")
+        self.camera.image = camera_view
+        self.state_label.value = f"{S.LABELS[snap.state]}   action {ACTION_LABELS[snap.action] if snap.action >= 0 else '-'}"
+        self.q_bars.image = views.q_bars(snap.q[snap.state], snap.action)
+        if snap.settings != self._synced_settings:
+            self._synced_settings = snap.settings
+            for name, h in self.inputs.items():  # no callbacks on inputs: setting them applies nothing
+                if h.value != snap.settings[name]:
+                    h.value = snap.settings[name]
+
+    def update_heatmap(self, snap) -> None:
+        self.heatmap.image = views.q_heatmap(snap.q, self.heatmap_action, snap.start_mask, snap.state)
+
+    def update_curves(self, snap) -> None:
+        lr = snap.learner
+        rows = curve_rows(snap.metric_rows())
+        shifts = ", ".join(f"{s['step'] / 1e6:.2f} M" for s in lr["shifts"]) or "none yet"
+        succ = snap.success_recent
+        self.stage.content = (
+            f"stage **{lr['stage']} / {max(lr['stages'], 1)}** ({snap.settings['curriculum']})"
+            f"{' · converged' if lr['converged'] else ''}  \n"
+            f"Delta Q {_fmt(lr['delta_q'])} vs epsilon {_fmt(lr['epsilon'])}  \n"
+            f"shifts at: {shifts}  \n"
+            f"success over recent attempts: {'-' if math.isnan(succ) else f'{100 * succ:.1f}%'}")
+        if not rows:
+            return
+        x = np.array([r["step"] for r in rows], float) / 1e6
+        self.curve.data = (x, np.array([r["sum_max_q"] for r in rows], float),
+                           np.array([r["stage"] for r in rows], float))
+        self.dq.data = (x, np.array([_nan(r.get("delta_q")) for r in rows]),
+                        np.array([_nan(r.get("epsilon")) for r in rows]))
+        stages = max(lr["stages"], 1)
+        if stages != self._stages:
+            self._stages = stages
+            self.curve.scales = {"x": {"time": False, "auto": True},
+                                 "stage": {"auto": False, "range": [0.5, stages + 0.5]}}
+
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.3g}"
+
+
+__all__ = ["DashboardGui", "Refused"]

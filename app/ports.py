@@ -1,0 +1,40 @@
+"""Ports: bind them ourselves, so a port in use is a clear error and never a silent move."""
+from __future__ import annotations
+
+import socket
+
+
+class PortInUse(OSError):
+    pass
+
+
+def _family(host: str) -> int:
+    return socket.AF_INET6 if ":" in host else socket.AF_INET
+
+
+def bind_socket(host: str, port: int, what: str = "port") -> socket.socket:
+    """A listening TCP socket on host:port (port 0: a free one), or PortInUse."""
+    sock = socket.socket(_family(host), socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        raise PortInUse(f"{what} {host}:{port} is not available ({exc.strerror or exc}); "
+                        f"choose another with --{what.replace(' ', '-')}") from None
+    sock.listen(128)
+    sock.set_inheritable(True)
+    return sock
+
+
+def ensure_free(host: str, port: int, what: str = "port") -> None:
+    """Raise PortInUse unless host:port can be bound now (port 0 always can)."""
+    if port == 0:
+        return
+    bind_socket(host, port, what).close()
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket(_family(host), socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
