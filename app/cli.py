@@ -11,6 +11,8 @@ COMMANDS = [
     "train",
     "params",
     "gridworld",
+    "evaluate",
+    "experiment",
     "serve",
 ]
 

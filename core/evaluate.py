@@ -175,7 +175,11 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
             left[~active] = 0.0
             right[~active] = 0.0
         out = world.step(left, right, None if all_active else active)
-        state = np.asarray(m.map(world), dtype=np.int64)
+        if all_active:
+            state = np.asarray(m.map(world), dtype=np.int64)
+        else:  # finished fields are not looked at again (the vision mapper renders only these)
+            state = state.copy()
+            state[active] = m.map(world, np.flatnonzero(active))
         out = np.where(active, out, NONE)
         step_prims += active
         prims += active

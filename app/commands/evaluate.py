@@ -1,0 +1,48 @@
+"""`lemsoccer evaluate`: one controller on the fixed, seeded evaluation set (core/evaluate.py)."""
+from __future__ import annotations
+
+import json
+
+
+def register(sub) -> None:
+    from core.controllers import CONTROLLERS
+    from core.evaluate import START_KINDS
+
+    p = sub.add_parser("evaluate", help="success rate and mean steps of a controller on seeded starts (Table 2)",
+                       description=__doc__)
+    p.add_argument("--controller", required=True, choices=CONTROLLERS)
+    p.add_argument("--qtable", help="Q-table .npz for --controller learned (from lemsoccer train)")
+    p.add_argument("--episodes", type=int, default=1000, help="attempts (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the start set (and of random choices)")
+    p.add_argument("--starts", default="seen", choices=START_KINDS,
+                   help="seen: uniform with ball and goal in view (default); lem: the training sampler; anywhere")
+    p.add_argument("--mapper", default="geometric", choices=["geometric", "vision"])
+    p.add_argument("--noise", default="none", choices=["none", "paper"])
+    p.add_argument("--delay-frames", type=int, default=0, help="sensor delay in 33 ms frames (paper 7b: 2)")
+    p.add_argument("--max-primitives", type=int, default=None, help="step cap per attempt (default 1000 = 33 s)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on the last line")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from core.controllers import make_controller
+    from core.evaluate import evaluate
+
+    if args.controller == "learned" and not args.qtable:
+        raise ValueError("--controller learned needs --qtable FILE (make one with lemsoccer train)")
+    controller = make_controller(args.controller, qtable=args.qtable)
+    res = evaluate(controller, episodes=args.episodes, seed=args.seed, starts=args.starts, mapper=args.mapper,
+                   noise=args.noise, delay_frames=args.delay_frames, max_primitives=args.max_primitives)
+    s = res.summary()
+    if args.json:
+        print(json.dumps(s))
+        return 0
+    lo, hi = s["ci95"]
+    print(f"{s['controller']}: {s['episodes']} attempts (seed {s['seed']}, starts {s['starts']}, mapper {s['mapper']}, "
+          f"noise {s['noise']}, delay {s['delay_frames']})")
+    print(f"  success {100 * s['success_rate']:.1f}%  (95% CI {100 * lo:.1f}-{100 * hi:.1f}%)   "
+          f"goals {s['goals']}  out {s['outs']}  timeout {s['timeouts']}")
+    print(f"  mean steps to the goal: {s['mean_steps']:.1f} actions (state steps), "
+          f"{s['mean_time_steps']:.1f} primitives of 33 ms")
+    print(f"  {s['seconds']:.1f} s")
+    return 0

@@ -1,0 +1,137 @@
+"""`lemsoccer experiment NAME`: the paper's experiments, each writing CSV and PNG into --out.
+
+Experiments are looked up in ``EXPERIMENTS`` (name -> function(args) -> exit code);
+adding one is one line there. Options an experiment does not use are ignored.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+
+def _progress(label: str):
+    import time
+
+    t0 = time.perf_counter()
+    last = [0.0]
+
+    def show(trainer) -> None:
+        now = time.perf_counter()
+        if now - last[0] < 2.0 and trainer.primitives < trainer.config.steps:
+            return
+        last[0] = now
+        sys.stderr.write(f"\r  training {label}: {trainer.primitives:>12,} / {trainer.config.steps:,} steps, "
+                         f"stage {trainer.curriculum.stage}, {now - t0:.0f} s ")
+        if trainer.primitives >= trainer.config.steps:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return show
+
+
+def _load_q(path):
+    if not path:
+        return None
+    from core.qlearning import load_qtable
+
+    return load_qtable(path)
+
+
+def _finish(args, title: str, text: str, result: dict) -> int:
+    print(title)
+    print(text)
+    for f in result["files"]:
+        print(f"wrote {f}")
+    if args.json:
+        print(json.dumps({"rows": result["rows"]}, default=float))
+    return 0
+
+
+def _episodes(args, default: int) -> int:
+    return default if args.episodes is None else args.episodes
+
+
+def run_table2(args) -> int:
+    from core import experiments_eval as X
+
+    res = X.table2(_load_q(args.qtable), _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
+                   None if args.quiet else _progress("learned policy"))
+    text = X.table_text(res["rows"], ["label"], [("paper_success", "paper success"), ("paper_steps", "paper steps")])
+    return _finish(args, f"Table 2 (paper 7a), starts '{args.starts}', seed {args.seed}; "
+                         "steps = actions (state steps), time steps = 33 ms primitives", text, res)
+
+
+def run_delay(args) -> int:
+    from core import experiments_eval as X
+
+    res = X.delay(_load_q(args.qtable), _load_q(args.qtable_delayed), _episodes(args, 1000), args.seed, args.starts,
+                  args.delay_frames, args.steps, args.out, None if args.quiet else _progress("policy"))
+    text = X.table_text(res["rows"], ["trained_delay", "eval_delay"],
+                        [("paper_success_a", "paper (A)"), ("paper_success_b", "paper (B)")])
+    return _finish(args, "Sensor delay (paper 7b-2), frames of 33 ms. Paper: 75% 'by the policy without delay', "
+                         "60% 'by the policy with delay'; (A) both policies on a delayed robot, "
+                         "(B) one policy run without and with delay", text, res)
+
+
+def run_sim2real(args) -> int:
+    from core import experiments_eval as X
+
+    res = X.sim2real(_load_q(args.qtable), _episodes(args, 500), args.seed, args.starts, args.steps, args.out,
+                     None if args.quiet else _progress("policy (geometric mapper)"))
+    text = X.table_text(res["rows"], ["condition"], [("paper_success", "paper")])
+    return _finish(args, "Simulation to real (paper 6.2): the real robot scored about 60%, about 20 points "
+                         "below simulation", text, res)
+
+
+def run_gamma(args) -> int:
+    from core import experiments_eval as X
+
+    gammas = tuple(float(g) for g in args.gammas.split(",") if g.strip())
+    if not gammas or not all(0.0 < g < 1.0 for g in gammas):
+        raise ValueError(f"--gammas must be comma-separated values in (0, 1), got {args.gammas!r}")
+    res = X.gamma(gammas, _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
+                  None if args.quiet else _progress("policy"))
+    text = X.table_text(res["rows"], ["gamma"], [("shown_primitives", "shown start: steps")])
+    return _finish(args, "Discount factor (paper Fig 7 b/c): a small discount (gamma near 1) 'takes many steps "
+                         "to ensure the success', a large one (small gamma) 'tries to shoot immediately'; "
+                         f"trajectories from start #{res['shown_start']}", text, res)
+
+
+EXPERIMENTS = {
+    "table2": run_table2,
+    "delay": run_delay,
+    "sim2real": run_sim2real,
+    "gamma": run_gamma,
+}
+
+
+def register(sub) -> None:
+    from core.evaluate import START_KINDS
+
+    p = sub.add_parser("experiment", help="run one of the paper's experiments (CSV + PNG into --out)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("name", choices=sorted(EXPERIMENTS), help="which experiment")
+    p.add_argument("--out", default="runs/experiments", help="folder for the CSV and PNG (default runs/experiments)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="evaluation attempts per condition (default 1000; sim2real 500)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the evaluation starts and of training")
+    p.add_argument("--starts", default="seen", choices=START_KINDS, help="evaluation start set (core/evaluate.py)")
+    p.add_argument("--qtable", help="use this Q-table (trained without delay) instead of training one")
+    p.add_argument("--qtable-delayed", help="delay: Q-table trained with the delay, instead of training one")
+    p.add_argument("--steps", type=int, default=None,
+                   help="training budget per policy in primitive steps (default: TrainConfig's 12,000,000)")
+    p.add_argument("--delay-frames", type=int, default=2, help="delay: frames of delay (paper 7b: 2)")
+    p.add_argument("--gammas", default="0.6,0.8,0.95", help="gamma: comma-separated discount factors")
+    p.add_argument("--json", action="store_true", help='last stdout line: JSON {"rows": [...]}')
+    p.add_argument("--quiet", action="store_true", help="no training progress on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if args.episodes is not None and args.episodes < 1:
+        raise ValueError("--episodes must be at least 1")
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+    return EXPERIMENTS[args.name](args)
