@@ -14,6 +14,7 @@ COMMANDS = [
     "evaluate",
     "experiment",
     "serve",
+    "sweep",
 ]
 
 
