@@ -133,18 +133,60 @@ def table2(q=None, episodes: int = 1000, seed: int = 0, starts: str = "seen", st
         q, meta = train_policy(steps, seed, progress)
         _save_q(out, "qtable.npz", q, meta)
     rows = []
+    results = {}
     for name in controllers:
         c = make_controller(name, params, qtable=q if name == "learned" else None)
-        s = evaluate(c, episodes=episodes, seed=seed, starts=starts, params=params).summary()
+        results[name] = evaluate(c, episodes=episodes, seed=seed, starts=starts, params=params)
+        s = results[name].summary()
         ps, pst, note = PAPER_TABLE2[name]
         rows.append(_row(s, controller=name, label=TABLE2_LABELS[name], paper_success=ps, paper_steps=pst,
                          paper_note=note))
+    by_angle = success_by_approach_angle(results, draw_starts(episodes, seed, starts, params), params)
     files = []
     if out:
+        write_csv(os.path.join(out, "table2_by_angle.csv"), by_angle)
+        files.append(os.path.join(out, "table2_by_angle.csv"))
         write_csv(os.path.join(out, "table2.csv"), rows)
         _plot_table2(os.path.join(out, "table2.png"), rows, episodes, seed, starts)
-        files = [os.path.join(out, "table2.csv"), os.path.join(out, "table2.png")]
-    return {"rows": rows, "files": files, "train": meta}
+        files += [os.path.join(out, "table2.csv"), os.path.join(out, "table2.png")]
+    return {"rows": rows, "files": files, "train": meta, "by_angle": by_angle}
+
+
+ANGLE_BINS = (0, 30, 60, 90, 180)
+
+
+def approach_angle(robot_xy, ball_xy, params: Params | None = None) -> np.ndarray:
+    """Angle at the ball, degrees, between the robot-to-ball line and the ball-to-goal-centre
+    line: 0 when the robot stands behind the ball on its line to the goal."""
+    fp = (params or Params()).field
+    to_goal = np.array([0.0, fp.half]) - ball_xy
+    from_robot = ball_xy - robot_xy
+    c = np.einsum("ij,ij->i", to_goal, from_robot) / (np.linalg.norm(to_goal, axis=1)
+                                                      * np.linalg.norm(from_robot, axis=1))
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def success_by_approach_angle(results: dict, starts_drawn, params: Params | None = None) -> list[dict]:
+    """Success of every controller by the approach angle of the start (``approach_angle``)."""
+    robot, _, ball = starts_drawn
+    ang = approach_angle(robot, ball, params)
+    rows = []
+    for lo, hi in zip(ANGLE_BINS, ANGLE_BINS[1:]):
+        sel = (ang >= lo) & (ang < hi) if hi < 180 else (ang >= lo)
+        row = {"approach_angle": f"{lo}-{hi}", "starts": int(sel.sum()), "share": float(sel.mean())}
+        for name, res in results.items():
+            row[name] = float((res.outcome[sel] == 1).mean()) if sel.any() else float("nan")
+        rows.append(row)
+    return rows
+
+
+def by_angle_text(rows: list[dict]) -> str:
+    names = [k for k in rows[0] if k not in ("approach_angle", "starts", "share")]
+    head = ["approach angle (deg)", "starts"] + names
+    lines = [[r["approach_angle"], f"{r['starts']} ({_pct(r['share'])})"] + [_pct(r[n]) for n in names] for r in rows]
+    widths = [max(len(h), *(len(c[i]) for c in lines)) for i, h in enumerate(head)]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*c) for c in lines])
 
 
 def _plot_table2(path, rows, episodes, seed, starts):

@@ -59,6 +59,8 @@ def run_table2(args) -> int:
     res = X.table2(_load_q(args.qtable), _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
                    None if args.quiet else _progress("learned policy"))
     text = X.table_text(res["rows"], ["label"], [("paper_success", "paper success"), ("paper_steps", "paper steps")])
+    text += "\n\nsuccess by the start's approach angle (robot-ball line vs ball-goal line; 0 = robot behind the ball):\n"
+    text += X.by_angle_text(res["by_angle"])
     return _finish(args, f"Table 2 (paper 7a), starts '{args.starts}', seed {args.seed}; "
                          "steps = actions (state steps), time steps = 33 ms primitives", text, res)
 
