@@ -158,3 +158,72 @@ def test_bad_settings_are_refused():
 def test_vision_mapper_runs():
     res = evaluate(make_controller("fuzzy"), episodes=6, seed=0, mapper="vision", max_primitives=60)
     assert res.episodes == 6
+
+
+# -------------------------------------------------------------------- CLI
+HAS_NOISE = importlib.util.find_spec("core.noise") is not None
+
+
+def main(argv):
+    """Our two commands, parsed as app/cli.py would (without the other commands)."""
+    import argparse
+
+    from app.commands import evaluate as evaluate_cmd
+    from app.commands import experiment as experiment_cmd
+
+    parser = argparse.ArgumentParser(prog="lemsoccer")
+    sub = parser.add_subparsers(dest="command", required=True)
+    evaluate_cmd.register(sub)
+    experiment_cmd.register(sub)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def _hand_q(tmp_path):
+    from core.controllers import fuzzy_action
+    from core.qlearning import save_qtable
+
+    q = np.zeros((S.N_STATES, N_ACTIONS))
+    q[np.arange(S.N_STATES), fuzzy_action(np.arange(S.N_STATES))] = 1.0  # the fuzzy rules as a Q-table
+    path = str(tmp_path / "q.npz")
+    save_qtable(path, q)
+    return path
+
+
+def test_evaluate_command_json_last_line(tmp_path, capsys):
+    import json
+
+    path = _hand_q(tmp_path)
+    assert main(["evaluate", "--controller", "learned", "--qtable", path, "--episodes", "30", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert {"success_rate", "ci95", "mean_steps", "mean_time_steps", "episodes"} <= set(got)
+    fuzzy = evaluate(make_controller("fuzzy"), episodes=30).summary()
+    assert got["success_rate"] == fuzzy["success_rate"]  # same rules, same starts, same numbers
+    with pytest.raises(ValueError, match="--qtable"):
+        main(["evaluate", "--controller", "learned", "--episodes", "3"])
+
+
+def test_experiment_table2_and_gamma_write_csv_and_png(tmp_path, capsys):
+    out = str(tmp_path / "x")
+    assert main(["experiment", "table2", "--qtable", _hand_q(tmp_path), "--episodes", "20", "--out", out]) == 0
+    text = capsys.readouterr().out
+    assert "72.3%" in text and "98.6%" in text and "78.5%" in text
+    assert main(["experiment", "gamma", "--gammas", "0.6,0.9", "--steps", "20000", "--episodes", "20",
+                 "--out", out, "--quiet"]) == 0
+    for f in ("table2.csv", "table2.png", "table2_by_angle.csv", "gamma.csv", "gamma.png"):
+        assert (tmp_path / "x" / f).stat().st_size > 0
+
+
+def test_experiment_registry_is_a_dict_of_functions():
+    from app.commands.experiment import EXPERIMENTS
+
+    assert {"table2", "delay", "sim2real", "gamma"} <= set(EXPERIMENTS)
+    assert all(callable(f) for f in EXPERIMENTS.values())
+
+
+@pytest.mark.skipif(not HAS_NOISE, reason="core.noise (sensor noise and delay) is not in this tree yet")
+def test_delay_changes_what_the_policy_sees():
+    c = make_controller("fuzzy")
+    a = evaluate(c, episodes=40, seed=0, delay_frames=0, max_primitives=300)
+    b = evaluate(c, episodes=40, seed=0, delay_frames=2, max_primitives=300)
+    assert not (np.array_equal(a.outcome, b.outcome) and np.array_equal(a.primitives, b.primitives))
