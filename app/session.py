@@ -58,7 +58,9 @@ def transplant(old: Trainer, new: Trainer) -> None:
     new.recent = old.recent.copy()
     new.metrics = old.metrics
     # the first starts were drawn for stage 1 before the stage was carried over
-    new._start_attempts(np.arange(new.config.fields))
+    cur = new.curriculum
+    new.sim.start_attempts(np.arange(new.config.fields), cur.stage, cur.start_mask, new.q,
+                           new.config.explore_epsilon)
 
 
 def load_controller(name: str, params: Params):

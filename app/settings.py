@@ -14,6 +14,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from core.params import LearningParams
+from core.training import TrainConfig
 
 MODES = ("watch", "fast")
 "watch: one field in real time (30 Hz), every primitive drawn; fast: all fields at full speed."
@@ -44,7 +45,7 @@ class TrainSettings(BaseModel):
     "geometric (exact projection) or vision (OpenCV image)."
     noise: Literal["none", "paper"] = "none"
     "Sensor noise preset (paper 7b)."
-    fields: int = Field(512, ge=1, le=MAX_FIELDS)
+    fields: int = Field(TrainConfig.fields, ge=1, le=MAX_FIELDS)
     "Fields simulated side by side in fast mode (watch mode always shows one)."
     mode: Literal["watch", "fast"] = "fast"
     "watch (one field, 30 Hz) or fast (all fields, full speed)."

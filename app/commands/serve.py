@@ -16,7 +16,7 @@ def register(sub) -> None:
     p.add_argument("--viser-port", type=int, default=8080, help="viser 3-D scene port (0: any free port)")
     p.add_argument("--mode", choices=["fast", "watch"], default="fast",
                    help="fast: all fields at full speed; watch: one field in real time (30 Hz)")
-    p.add_argument("--fields", type=int, default=None, help="fields side by side in fast mode (default 512)")
+    p.add_argument("--fields", type=int, default=None, help="fields side by side in fast mode (default: as lemsoccer train)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--curriculum", choices=["lem-goal-size", "lem-ball-position", "none"], default=None)
     p.add_argument("--paused", action="store_true", help="do not start training until asked")
