@@ -41,12 +41,12 @@ TABLE2_LABELS = {"servo1": "servo, one controller", "servo2": "servo, two contro
 
 
 # -------------------------------------------------------------- policies
-def train_policy(steps: int | None = None, seed: int = 0, progress=None, **overrides):
+def train_policy(steps: int | None = None, seed: int = 0, progress=None, workers: int = 1, **overrides):
     """Train a Q-table with the default TrainConfig (LEM on goal size) changed by overrides;
     returns (q, summary)."""
     from .training import TrainConfig, Trainer
 
-    cfg = TrainConfig(seed=seed, **overrides)
+    cfg = TrainConfig(seed=seed, workers=workers, **overrides)
     if steps is not None:
         cfg = replace(cfg, steps=int(steps))
     trainer = Trainer(cfg.validate())
@@ -126,11 +126,12 @@ def table_text(rows: list[dict], key_cols: list[str], paper_cols: list[tuple[str
 
 # ---------------------------------------------------------------- table 2
 def table2(q=None, episodes: int = 1000, seed: int = 0, starts: str = "seen", steps: int | None = None,
-           out: str | None = None, progress=None, controllers=("servo1", "servo2", "learned", "fuzzy", "random")):
+           out: str | None = None, progress=None, workers: int = 1,
+           controllers=("servo1", "servo2", "learned", "fuzzy", "random")):
     params = Params()
     meta = {}
     if q is None and "learned" in controllers:
-        q, meta = train_policy(steps, seed, progress)
+        q, meta = train_policy(steps, seed, progress, workers)
         _save_q(out, "qtable.npz", q, meta)
     rows = []
     results = {}
@@ -228,7 +229,8 @@ def _plot_table2(path, rows, episodes, seed, starts):
 
 # ------------------------------------------------------------------ delay
 def delay(q=None, q_delayed=None, episodes: int = 1000, seed: int = 0, starts: str = "seen", frames: int = 2,
-          steps: int | None = None, out: str | None = None, progress=None, train_delayed: bool = True):
+          steps: int | None = None, out: str | None = None, progress=None, workers: int = 1,
+          train_delayed: bool = True):
     """The policy trained without delay, evaluated with 0 and ``frames`` frames of delay; and
     (train_delayed) a policy trained with the delay, evaluated the same two ways. The paper's
     sentence fits two readings; the table shows both (docs/evaluation.md)."""
@@ -236,11 +238,11 @@ def delay(q=None, q_delayed=None, episodes: int = 1000, seed: int = 0, starts: s
     params = Params()
     policies = {}
     if q is None:
-        q, meta = train_policy(steps, seed, progress)
+        q, meta = train_policy(steps, seed, progress, workers)
         _save_q(out, "qtable.npz", q, meta)
     policies[0] = q
     if q_delayed is None and train_delayed:
-        q_delayed, meta = train_policy(steps, seed, progress, delay_frames=frames)
+        q_delayed, meta = train_policy(steps, seed, progress, workers, delay_frames=frames)
         _save_q(out, f"qtable_delay{frames}.npz", q_delayed, meta)
     if q_delayed is not None:
         policies[frames] = q_delayed
@@ -291,7 +293,7 @@ def _plot_bars(path, rows, labels, paper_keys: dict, title):
 
 # --------------------------------------------------------------- sim2real
 def sim2real(q=None, episodes: int = 500, seed: int = 0, starts: str = "seen", steps: int | None = None,
-             out: str | None = None, progress=None):
+             out: str | None = None, progress=None, workers: int = 1):
     """One policy trained with the geometric mapper, evaluated through: the geometric mapper
     (simulation), the rendered image (vision), and the image with the paper's noise."""
     params = Params()
@@ -300,7 +302,7 @@ def sim2real(q=None, episodes: int = 500, seed: int = 0, starts: str = "seen", s
     except ImportError:
         raise ValueError("sim2real needs core/vision.py (the vision mapper), which is not in this tree yet") from None
     if q is None:
-        q, meta = train_policy(steps, seed, progress)
+        q, meta = train_policy(steps, seed, progress, workers)
         _save_q(out, "qtable.npz", q, meta)
     conditions = [("geometric", "none", "simulation (exact projection)", PAPER_SIM2REAL["simulation"]),
                   ("vision", "none", "rendered image, no noise", float("nan"))]
@@ -329,7 +331,8 @@ def sim2real(q=None, episodes: int = 500, seed: int = 0, starts: str = "seen", s
 
 # ------------------------------------------------------------------ gamma
 def gamma(gammas=(0.6, 0.8, 0.95), episodes: int = 1000, seed: int = 0, starts: str = "seen",
-          steps: int | None = None, out: str | None = None, progress=None, qtables: dict | None = None):
+          steps: int | None = None, out: str | None = None, progress=None, workers: int = 1,
+          qtables: dict | None = None):
     """Policies trained with each gamma; success and mean steps against gamma; trajectories of
     every policy from one start (Fig 7 b/c). The start shown is the first of the evaluation set
     from which every policy scores and the primitives to the goal of the smallest and the
@@ -339,7 +342,7 @@ def gamma(gammas=(0.6, 0.8, 0.95), episodes: int = 1000, seed: int = 0, starts: 
     results = {}
     for g in gammas:
         if g not in qtables:
-            qtables[g], meta = train_policy(steps, seed, progress, gamma=float(g))
+            qtables[g], meta = train_policy(steps, seed, progress, workers, gamma=float(g))
             _save_q(out, f"qtable_gamma{g:g}.npz", qtables[g], meta)
         c = make_controller("learned", params, qtable=qtables[g])
         results[g] = evaluate(c, episodes=episodes, seed=seed, starts=starts, params=params)

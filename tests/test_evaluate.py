@@ -208,7 +208,7 @@ def test_experiment_table2_and_gamma_write_csv_and_png(tmp_path, capsys):
     assert main(["experiment", "table2", "--qtable", _hand_q(tmp_path), "--episodes", "20", "--out", out]) == 0
     text = capsys.readouterr().out
     assert "72.3%" in text and "98.6%" in text and "78.5%" in text
-    assert main(["experiment", "gamma", "--gammas", "0.6,0.9", "--steps", "20000", "--episodes", "20",
+    assert main(["experiment", "gamma", "--gammas", "0.6,0.9", "--steps", "20000", "--workers", "1", "--episodes", "20",
                  "--out", out, "--quiet"]) == 0
     for f in ("table2.csv", "table2.png", "table2_by_angle.csv", "gamma.csv", "gamma.png"):
         assert (tmp_path / "x" / f).stat().st_size > 0

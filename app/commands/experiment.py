@@ -57,7 +57,7 @@ def run_table2(args) -> int:
     from core import experiments_eval as X
 
     res = X.table2(_load_q(args.qtable), _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
-                   None if args.quiet else _progress("learned policy"))
+                   None if args.quiet else _progress("learned policy"), workers=args.workers)
     text = X.table_text(res["rows"], ["label"], [("paper_success", "paper success"), ("paper_steps", "paper steps")])
     text += "\n\nsuccess by the start's approach angle (robot-ball line vs ball-goal line; 0 = robot behind the ball):\n"
     text += X.by_angle_text(res["by_angle"])
@@ -69,7 +69,8 @@ def run_delay(args) -> int:
     from core import experiments_eval as X
 
     res = X.delay(_load_q(args.qtable), _load_q(args.qtable_delayed), _episodes(args, 1000), args.seed, args.starts,
-                  args.delay_frames, args.steps, args.out, None if args.quiet else _progress("policy"))
+                  args.delay_frames, args.steps, args.out, None if args.quiet else _progress("policy"),
+                  workers=args.workers)
     text = X.table_text(res["rows"], ["trained_delay", "eval_delay"],
                         [("paper_success_a", "paper (A)"), ("paper_success_b", "paper (B)")])
     return _finish(args, "Sensor delay (paper 7b-2), frames of 33 ms. Paper: 75% 'by the policy without delay', "
@@ -81,7 +82,7 @@ def run_sim2real(args) -> int:
     from core import experiments_eval as X
 
     res = X.sim2real(_load_q(args.qtable), _episodes(args, 500), args.seed, args.starts, args.steps, args.out,
-                     None if args.quiet else _progress("policy (geometric mapper)"))
+                     None if args.quiet else _progress("policy (geometric mapper)"), workers=args.workers)
     text = X.table_text(res["rows"], ["condition"], [("paper_success", "paper")])
     return _finish(args, "Simulation to real (paper 6.2): the real robot scored about 60%, about 20 points "
                          "below simulation", text, res)
@@ -94,7 +95,7 @@ def run_gamma(args) -> int:
     if not gammas or not all(0.0 < g < 1.0 for g in gammas):
         raise ValueError(f"--gammas must be comma-separated values in (0, 1), got {args.gammas!r}")
     res = X.gamma(gammas, _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
-                  None if args.quiet else _progress("policy"))
+                  None if args.quiet else _progress("policy"), workers=args.workers)
     text = X.table_text(res["rows"], ["gamma"], [("shown_primitives", "shown start: steps")])
     return _finish(args, "Discount factor (paper Fig 7 b/c): a small discount (gamma near 1) 'takes many steps "
                          "to ensure the success', a large one (small gamma) 'tries to shoot immediately'; "
@@ -124,6 +125,7 @@ def register(sub) -> None:
     p.add_argument("--qtable-delayed", help="delay: Q-table trained with the delay, instead of training one")
     p.add_argument("--steps", type=int, default=None,
                    help="training budget per policy in primitive steps (default: TrainConfig's 12,000,000)")
+    p.add_argument("--workers", type=int, default=2, help="training processes (default 2, as lemsoccer train)")
     p.add_argument("--delay-frames", type=int, default=2, help="delay: frames of delay (paper 7b: 2)")
     p.add_argument("--gammas", default="0.6,0.8,0.95", help="gamma: comma-separated discount factors")
     p.add_argument("--json", action="store_true", help='last stdout line: JSON {"rows": [...]}')
