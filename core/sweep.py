@@ -162,6 +162,84 @@ def fig9_task(seed, **params) -> dict:
     return _figure_task("fig9", seed, **params)
 
 
+# The evaluation experiments (paper 7a, 7b, 6.2, Fig 7): train a policy with the task's
+# seed (one process), then the function of core.experiments_eval evaluates it with the
+# same seed -- what `lemsoccer experiment NAME --seed S --steps N` does.
+_EVAL_FIELDS = ("success", "ci95_lo", "ci95_hi", "mean_steps", "mean_time_steps", "goals", "outs", "timeouts",
+                "episodes", "paper_success", "paper_steps", "paper_success_a", "paper_success_b")
+
+
+def _eval_module():
+    try:
+        from . import experiments_eval
+    except ImportError as exc:
+        raise RuntimeError(f"this experiment is not available yet: core/experiments_eval.py ({exc})") from None
+    return experiments_eval
+
+
+def _eval_defaults(**extra) -> dict:
+    from .params import LearningParams
+
+    defaults = dict(steps=12_000_000, fields=2048, alpha=LearningParams.alpha, gamma=LearningParams.gamma,
+                    dt=LearningParams.dt, episodes=1000, starts="seen")
+    defaults.update(extra)
+    return defaults
+
+
+def _policy(X, seed: int, steps: int, fields: int, **train):
+    q, summary = X.train_policy(steps, seed, None, fields=fields, workers=1, **train)
+    return q, {f"train/{k}": summary[k] for k in ("sum_max_q", "stage", "converged", "goals", "attempts")}
+
+
+def _flatten(rows: list[dict], key) -> dict:
+    """Evaluation rows -> ``<condition>/<figure>`` numbers (paper figures included)."""
+    out = {}
+    for r in rows:
+        prefix = key(r)
+        out.update({f"{prefix}/{k}": r[k] for k in _EVAL_FIELDS if k in r})
+    return out
+
+
+@experiment("table2", "Table 2: servo (1 and 2 controllers), learned policy, fuzzy rules, random; success and steps",
+            plot="success", **_eval_defaults())
+def table2_task(seed, steps, fields, episodes, starts, **train) -> dict:
+    X = _eval_module()
+    q, out = _policy(X, seed, steps, fields, **train)
+    res = X.table2(q=q, episodes=episodes, seed=seed, starts=starts)
+    return {**_flatten(res["rows"], lambda r: r["controller"]), **out}
+
+
+@experiment("delay", "7b-2: learned policy with 0 and FRAMES frames of sensor delay (trained without/with it)",
+            plot="success", **_eval_defaults(frames=2, train_delayed=True))
+def delay_task(seed, steps, fields, episodes, starts, frames, train_delayed, **train) -> dict:
+    X = _eval_module()
+    q, out = _policy(X, seed, steps, fields, **train)
+    q_delayed = None
+    if train_delayed:
+        q_delayed, _ = _policy(X, seed, steps, fields, delay_frames=frames, **train)
+    res = X.delay(q=q, q_delayed=q_delayed, episodes=episodes, seed=seed, starts=starts, frames=frames,
+                  train_delayed=train_delayed)
+    return {**_flatten(res["rows"], lambda r: f"trained{r['trained_delay']}_eval{r['eval_delay']}"), **out}
+
+
+@experiment("sim2real", "6.2: policy trained on exact projections, evaluated through the rendered image (+ noise)",
+            plot="success", **_eval_defaults(episodes=500))
+def sim2real_task(seed, steps, fields, episodes, starts, **train) -> dict:
+    X = _eval_module()
+    q, out = _policy(X, seed, steps, fields, **train)
+    res = X.sim2real(q=q, episodes=episodes, seed=seed, starts=starts)
+    return {**_flatten(res["rows"], lambda r: f"{r['mapper']}_{r['noise']}"), **out}
+
+
+@experiment("gamma", "Fig 7 b/c: a policy trained with discount factor GAMMA, success and steps (sweep gamma)",
+            plot="gamma", **_eval_defaults())
+def gamma_task(seed, steps, fields, episodes, starts, gamma, **train) -> dict:
+    X = _eval_module()
+    q, out = _policy(X, seed, steps, fields, gamma=gamma, **train)
+    res = X.gamma((gamma,), episodes=episodes, seed=seed, starts=starts, qtables={gamma: q})
+    return {**_flatten(res["rows"], lambda r: "policy"), **out}
+
+
 # ------------------------------------------------------------------ tasks
 @dataclass(frozen=True)
 class Task:
@@ -643,11 +721,21 @@ def plot_sweep(experiment: str, records: list[dict], swept: list[str], out: str)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    kind = get_experiment(experiment).plot
+    path = os.path.join(out, f"{experiment}_ci.png")
+    if kind == "gamma":
+        fig, ax = plt.subplots(figsize=(6, 4.2))
+        _draw_gamma(ax, records)
+        ax.set_title(f"{experiment}: mean over seeds and 95% CI", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return [path]
     points = _points(records, swept)
     cols = min(3, len(points))
     rows = -(-len(points) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(5.5 * cols, 4.2 * rows), squeeze=False)
-    draw = {"fig6": _draw_fig6, "curves": _draw_curves}.get(get_experiment(experiment).plot, _draw_bars)
+    draw = {"fig6": _draw_fig6, "curves": _draw_curves, "success": _draw_success}.get(kind, _draw_bars)
     for ax, (label, metrics) in zip(axes.flat, points):
         draw(ax, metrics)
         seeds = max((m["seeds"] for m in metrics.values()), default=0)
@@ -655,13 +743,12 @@ def plot_sweep(experiment: str, records: list[dict], swept: list[str], out: str)
     for ax in list(axes.flat)[len(points):]:
         ax.set_visible(False)
     fig.tight_layout()
-    path = os.path.join(out, f"{experiment}_ci.png")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return [path]
 
 
-def _band(ax, xs, recs, label, style="-", log=False):
+def _band(ax, xs, recs, label, style="-", log=False, color=None):
     mean = np.array([r["mean"] for r in recs], dtype=float)
     lo = np.array([r["ci95_low"] for r in recs], dtype=float)
     hi = np.array([r["ci95_high"] for r in recs], dtype=float)
@@ -669,7 +756,7 @@ def _band(ax, xs, recs, label, style="-", log=False):
     hi = np.where(np.isfinite(hi), hi, mean)
     if log:  # a t interval can reach below zero; a log axis shows it from the smallest mean
         lo = np.maximum(lo, np.nanmin(mean[mean > 0]) / 10 if np.any(mean > 0) else 1e-9)
-    line, = ax.plot(xs, mean, style, marker="o", ms=3, label=label)
+    line, = ax.plot(xs, mean, style, marker="o", ms=3, label=label, color=color)
     ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
 
 
@@ -710,3 +797,42 @@ def _draw_bars(ax, metrics: dict) -> None:
     ax.set_yticks(range(len(names)), names, fontsize=7)
     ax.invert_yaxis()
     ax.grid(True, axis="x", alpha=0.3)
+
+
+def _draw_success(ax, metrics: dict) -> None:
+    """Success rate per condition (mean over seeds, 95% CI), the paper's figure in red."""
+    names = [m[: -len("/success")] for m in metrics if m.endswith("/success")]
+    mean = np.array([metrics[f"{c}/success"]["mean"] for c in names]) * 100
+    lo = np.array([metrics[f"{c}/success"]["ci95_low"] for c in names]) * 100
+    hi = np.array([metrics[f"{c}/success"]["ci95_high"] for c in names]) * 100
+    x = np.arange(len(names))
+    ax.bar(x, mean, color="0.7", label="ours: mean over seeds")
+    ax.errorbar(x, mean, yerr=np.nan_to_num([mean - lo, hi - mean]), fmt="none", color="k", capsize=3,
+                label="95% CI (t, over seeds)")
+    for key, style in (("paper_success", "r_"), ("paper_success_a", "r_"), ("paper_success_b", "b_")):
+        paper = [metrics.get(f"{c}/{key}", {}).get("mean", math.nan) * 100 for c in names]
+        if np.isfinite(paper).any():
+            ax.plot(x, paper, style, ms=18, mew=3, label=key.replace("_", " "))
+    ax.set_xticks(x, names, fontsize=7, rotation=20)
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=7)
+
+
+def _draw_gamma(ax, records: list[dict]) -> None:
+    """Success and mean primitives to the goal against the discount factor."""
+    by = {m: sorted(((json.loads(r["config"])["gamma"], r) for r in records if r["metric"] == m),
+                    key=lambda t: t[0]) for m in ("policy/success", "policy/mean_time_steps")}
+    pts = by["policy/success"]
+    if pts:
+        _band(ax, [g for g, _ in pts], [{k: 100 * r[k] for k in ("mean", "ci95_low", "ci95_high")} for _, r in pts],
+              "success rate (%)")
+    ax.set_xlabel("discount factor gamma")
+    ax.set_ylabel("success rate (%)")
+    ax.legend(loc="upper left", fontsize=8)
+    steps = by["policy/mean_time_steps"]
+    if steps:
+        ax2 = ax.twinx()
+        _band(ax2, [g for g, _ in steps], [r for _, r in steps], "mean steps to the goal (33 ms)", "--", color="C1")
+        ax2.set_ylabel("mean steps to the goal")
+        ax2.legend(loc="upper right", fontsize=8)

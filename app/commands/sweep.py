@@ -89,18 +89,35 @@ def _grid(args) -> dict:
     return grid
 
 
+_HIDDEN = ("/curve_", "/ci95_lo", "/ci95_hi", "/episodes", "/paper_", "_censored_k")
+# the paper counts steps of 33 ms (core/controllers.py), our mean_time_steps
+_PAPER = {"/success": ("/paper_success", "/paper_success_a"), "/mean_time_steps": ("/paper_steps",)}
+
+
 def _table(report, swept: list[str]) -> list[str]:
+    """Mean and 95% CI of the headline results per point (all of them are in the CSVs),
+    with the paper's figure where the adapter carries one."""
     lines = []
     label = None
+    by_key = {(rec["config"], rec["metric"]): rec for rec in report.aggregate}
     for rec in report.aggregate:
-        if "/curve_" in rec["metric"] or rec["metric"].endswith(tuple(f"_censored_k{k}" for k in range(200))):
+        metric = rec["metric"]
+        if any(h in metric for h in _HIDDEN):
             continue
-        point = " ".join(f"{c[6:]}={rec[c]}" for c in swept) or "defaults"
+        point = " ".join(f"{c[len('param_'):]}={rec[c]}" for c in swept) or "defaults"
         if point != label:
             label = point
             lines.append(f"-- {point} ({rec['seeds']} seeds)")
         ci = f"[{rec['ci95_low']:.4g}, {rec['ci95_high']:.4g}]" if rec["n"] > 1 else "[-]"
-        lines.append(f"  {rec['metric']:<28} {rec['mean']:>12.4g}  95% CI {ci:<26} n={rec['n']}")
+        paper = ""
+        for suffix, paper_suffixes in _PAPER.items():
+            if metric.endswith(suffix):
+                for ps in paper_suffixes:
+                    ref = by_key.get((rec["config"], metric[: -len(suffix)] + ps))
+                    if ref and math.isfinite(ref["mean"]):
+                        paper = f"  paper {ref['mean']:.4g}"
+                        break
+        lines.append(f"  {metric:<28} {rec['mean']:>12.4g}  95% CI {ci:<26} n={rec['n']}{paper}")
     return lines
 
 
