@@ -1,0 +1,346 @@
+"""The vision state mapper: from the camera image to one of the 319 states (paper 6.2).
+
+The pipeline of the paper's real robot, on the image ``core.camera`` renders:
+RGB -> HSV -> one colour mask per object (red ball, blue goal) -> the region's
+extent, area and edges -> the features of ``core.mapper`` (ball centre and
+diameter; goal centre, height and orientation) -> the shared ``classify`` with its
+lost-into-left/right memory. Only the measurement differs from the geometric
+mapper, so where the two disagree the pose lies within a pixel's worth of a class
+boundary (tests/test_vision.py checks this; ``agreement`` measures how often).
+
+Partial views use what is known of the shapes ("a sphere and a rectangle", 6.2)
+and that the ball rests on the floor, seen by a level camera:
+
+* the ball never reaches above the horizon (its top, 9 cm, is below the 10 cm
+  camera), so it is looked for below it. Whole, it is centred at its region's
+  centroid and its diameter is the mean of two estimates with independent pixel
+  errors: that of a disc of the region's area, and that of a ball on the floor whose
+  centre is seen so far below the horizon (radius = r / (camera height - r) times
+  that distance). Cut by a side of the image, its rows are still whole, so their
+  centroid gives the centre's height and that relation the diameter; the centre is
+  a radius in from the uncut edge. Cut by the bottom (a near ball), a circle is
+  fitted to its boundary without the points on the image edge.
+* the goal, a panel: its part above the horizon can never be hidden by the ball,
+  so the panel's sides (hence its centre) and its top edge are measured there. The
+  top edge is a straight line; the camera integrates each pixel, so the panel's
+  height in every column is read to a fraction of a pixel off the saturation
+  (``core.camera``), a line is fitted through those heights and read off at the two
+  sides. Below the horizon the panel goes on to the floor in the proportion
+  camera height : (goal height - camera height). Where the frame cuts the top edge
+  (a near goal), the bottom edge is measured too, in the columns where neither
+  the frame nor the ball cuts it.
+
+Noise and delay (paper 7b, ``core.noise``) are options: ``VisionMapper(n, params,
+noise="paper", delay_frames=2, rng=generator)``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .camera import GOAL_BLUE, WALL, Camera
+from .mapper import GeometricMapper, classify, project_features
+from .params import Params
+
+# Colour ranges on the HSV hue (OpenCV units, 0..179), one per region of the image:
+# below the horizon are only the floor (hue ~55), the goal (113) and the red ball
+# (2-3), so the ball is hue <= BALL_HUE_MAX there; above it are only the wall (94)
+# and the goal, so the goal is hue >= GOAL_HUE_MIN there. One channel, two
+# thresholds: OpenCV's threshold is several times faster than a 3-channel inRange.
+BALL_HUE_MAX = 12
+GOAL_HUE_MIN = 104
+GOAL_HUE_MAX = 130
+
+CIRCLE_FIT_OFFSET = 0.47
+"measured: a circle fitted through the centres of a disc's boundary pixels is this much (px) smaller."
+
+FEATURE_KEYS = ("ball_seen", "ball_x", "ball_d", "goal_seen", "goal_x", "goal_h", "goal_o")
+OUTLINE_KEYS = ("ball_v", "goal_uL", "goal_uR", "goal_tL", "goal_tR", "goal_bL", "goal_bR")
+
+
+class VisionMapper:
+    """Maps N fields to states through their rendered camera images.
+
+    Same interface as ``core.mapper.GeometricMapper``: ``reset(world, idx)``,
+    ``map(world, idx=None)``, ``map_poses(...)``, ``features(...)``, ``last_features``.
+    ``last_images[i]`` (also ``image(i)``) is the image field i was mapped from in the
+    last ``map`` call. Features carry, besides the classify keys, the detected outlines
+    (``ball_v``: ball centre below the horizon; ``goal_uL``/``goal_uR``: the sides,
+    ``goal_tL``/``goal_tR`` and ``goal_bL``/``goal_bR``: the panel's extent above and
+    below the horizon at each side, all in px from the image centre) for ``camera.annotate``.
+
+    ``noise`` (a name of ``core.noise.NOISE_PRESETS`` or a ``NoiseParams``),
+    ``delay_frames`` and ``rng`` (a ``numpy.random.Generator``) add the errors of paper 7b.
+    """
+
+    name = "vision"
+
+    def __init__(self, n_fields: int, params: Params | None = None, noise=None, delay_frames: int | None = 0,
+                 rng: np.random.Generator | None = None):
+        import cv2
+
+        cv2.setNumThreads(1)  # 80x60 images: threads cost more than they save
+        self.params = params or Params()
+        self.n = int(n_fields)
+        self.fp, self.cam, self.sp = self.params.field, self.params.camera, self.params.states
+        self.camera = Camera(self.params)
+        c = self.camera
+        self.width, self.height, self.horizon_row = c.width, c.height, c.horizon_row
+        self.half_w, self.half_h = c.half_w, c.half_h
+        self.goal_ratio = self.cam.height / (self.fp.goal_height - self.cam.height)
+        self.ball_floor_ratio = self.fp.ball_radius / (self.cam.height - self.fp.ball_radius)
+        self.ball_memory = np.ones(self.n, dtype=np.int8)
+        self.goal_memory = np.ones(self.n, dtype=np.int8)
+        self.last_features: dict[str, np.ndarray] | None = None
+        self.last_images = np.zeros((self.n, self.height, self.width, 3), np.uint8)
+        self._scratch = np.empty((self.height, self.width, 3), np.uint8)
+        self._hsv = np.empty((self.height, self.width, 3), np.uint8)
+        hr = self.horizon_row
+        self._hsv_up, self._hsv_low = self._hsv[:hr], self._hsv[hr:]
+        self._hue = np.empty((self.height, self.width), np.uint8)
+        self._hue_up, self._hue_low = self._hue[:hr], self._hue[hr:]
+        self._ball_mask = np.empty((self.height - hr, self.width), np.uint8)
+        self._goal_up = np.empty((hr, self.width), np.uint8)
+        self._goal_low = np.empty((self.height - hr, self.width), np.uint8)
+        self._cols = np.arange(self.width, dtype=np.float64)
+        # calibration of the paint: saturation of the wall and of the panel (core.camera)
+        sat_wall, sat_goal = (int(cv2.cvtColor(np.array([[c]], np.uint8), cv2.COLOR_RGB2HSV)[0, 0, 1])
+                              for c in (WALL, GOAL_BLUE))
+        self._sat_wall_column = sat_wall * hr
+        self._per_sat = 1.0 / (sat_goal - sat_wall)
+        self._sat_cut = self._sat_wall_column + (hr - 0.02) / self._per_sat  # column cut by the frame top
+        self._cols_int = np.arange(self.width, dtype=np.int64)
+        self.noise = None
+        if noise not in (None, "none") or delay_frames:
+            from .noise import NoiseModel
+
+            self.noise = NoiseModel(self.n, noise, delay_frames, rng, self.cam)
+
+    # ------------------------------------------------------------ measuring
+    def measure(self, image: np.ndarray) -> tuple:
+        """Features of one RGB image: (ball_seen, ball_x, ball_d, goal_seen, goal_x,
+        goal_h, goal_o) followed by the outline values of ``OUTLINE_KEYS``."""
+        import cv2
+
+        cv2.cvtColor(image, cv2.COLOR_RGB2HSV, self._hsv)
+        cv2.extractChannel(self._hsv, 0, self._hue)
+        cv2.threshold(self._hue_low, BALL_HUE_MAX, 255, cv2.THRESH_BINARY_INV, self._ball_mask)
+        cv2.threshold(self._hue_up, GOAL_HUE_MIN - 1, 255, cv2.THRESH_BINARY, self._goal_up)
+        ball = self._measure_ball(cv2)
+        goal = self._measure_goal(cv2, ball)
+        return ball[:3] + goal[:4] + (ball[3],) + goal[4:]
+
+    def _measure_ball(self, cv2):
+        """(seen, x, d, v, x0, x1): normalised centre, diameter px, centre px below the
+        horizon, and the covered columns [x0, x1)."""
+        m = self._ball_mask
+        x, y, w, h = cv2.boundingRect(m)
+        if w == 0:
+            return False, 0.0, 0.0, 0.0, 0, 0
+        W, H = self.width, m.shape[0]
+        side_cut = x == 0 or x + w == W
+        bottom_cut = y + h == H
+        if not (side_cut or bottom_cut):  # whole (module docstring)
+            mo = cv2.moments(m[y:y + h, x:x + w], True)
+            area = mo["m00"]
+            u = x + mo["m10"] / area + 0.5 - self.half_w
+            v = y + mo["m01"] / area + 0.5
+            d = math.sqrt(area / math.pi) + self.ball_floor_ratio * v
+            return True, u / self.half_w, d, v, x, x + w
+        if side_cut and not bottom_cut:
+            # the floor relation: better than a circle through the short arc left in view
+            mo = cv2.moments(m[y:y + h, x:x + w], True)
+            v = y + mo["m01"] / mo["m00"] + 0.5
+            rad = self.ball_floor_ratio * v
+            u = (x + w - rad if x == 0 else x + rad) - self.half_w
+            return True, u / self.half_w, 2.0 * rad, v, x, x + w
+        fit = self._fit_circle(cv2, m, x, y, w, h)
+        if fit is not None:
+            u, v, rad = fit
+            d = 2.0 * rad
+        else:  # a sliver: take its box as the disc
+            d = float(max(w, h))
+            u = (x + w - d / 2.0 if x == 0 else x + d / 2.0) - self.half_w
+            v = y + d / 2.0
+        return True, u / self.half_w, d, v, x, x + w
+
+    def _fit_circle(self, cv2, m, x, y, w, h):
+        """Least-squares circle (Kasa) through the region's boundary, without the
+        points on the image edge; (u, v, radius) in px, or None if too few points."""
+        contours, _ = cv2.findContours(m[y:y + h, x:x + w], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if not contours:
+            return None
+        p = max(contours, key=len).reshape(-1, 2).astype(np.float64)
+        px, py = p[:, 0] + x, p[:, 1] + y
+        keep = (px > 0) & (px < self.width - 1) & (py < m.shape[0] - 1)
+        if keep.sum() < 6:
+            return None
+        px, py = px[keep], py[keep]
+        if px.max() - px.min() < 2 or py.max() - py.min() < 2:
+            return None
+        a = np.stack([px, py, np.ones_like(px)], axis=1)
+        sol = np.linalg.lstsq(a, -(px * px + py * py), rcond=None)[0]
+        cx, cy = -sol[0] / 2.0, -sol[1] / 2.0
+        r2 = cx * cx + cy * cy - sol[2]
+        if r2 <= 0:
+            return None
+        return cx + 0.5 - self.half_w, cy + 0.5, math.sqrt(r2) + CIRCLE_FIT_OFFSET
+
+    def _measure_goal(self, cv2, ball):
+        """(seen, x, h, o, uL, uR, tL, tR, bL, bR): see the module docstring."""
+        up = self._goal_up
+        x, y, w, h = cv2.boundingRect(up)
+        if w == 0:
+            return False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        hr = self.horizon_row
+        below = self.height - hr
+        # panel height above the horizon in each column, to a fraction of a pixel: the
+        # saturation of wall-and-panel pixels is linear in the share the panel covers
+        sat = cv2.reduce(self._hsv_up[:, x:x + w], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[0, :, 1]
+        if sat.max() < self._sat_cut:
+            a, b = _fit_columns(sat, self._cols_int)
+            a, b = (a - self._sat_wall_column) * self._per_sat, b * self._per_sat
+        else:  # near: the frame cuts the top edge somewhere; add what the bottom edge says
+            heights = (sat - self._sat_wall_column) * self._per_sat
+            a, b = self._fit_near(cv2, x, w, heights, hr - 0.02, ball)
+        tL, tR = a - 0.5 * b, a + (w - 0.5) * b  # at the two side edges
+        bL, bR = min(tL * self.goal_ratio, below), min(tR * self.goal_ratio, below)
+        tL, tR = min(tL, hr), min(tR, hr)
+        hL, hR = tL + bL, tR + bR
+        hmax = max(hL, hR)
+        uL, uR = x - self.half_w, x + w - self.half_w
+        return (True, (uL + uR) / (2.0 * self.half_w), hmax, (hR - hL) / hmax if hmax > 0 else 0.0,
+                uL, uR, tL, tR, bL, bR)
+
+    def _fit_near(self, cv2, x, w, heights, clip, ball):
+        """The top edge of a near panel, (a, b) as in ``_fit_line``, from the columns
+        where the frame does not cut it, and from the bottom edge (scaled by the
+        panel's proportions) where neither the frame nor the ball cuts that."""
+        below = self.height - self.horizon_row
+        low = self._goal_low
+        cv2.inRange(self._hue_low, GOAL_HUE_MIN, GOAL_HUE_MAX, low)
+        counts = cv2.reduce(low[:, x:x + w], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() / 255.0
+        ok_bottom = counts < below - 0.5
+        if ball[0]:
+            j0, j1 = max(ball[4] - x, 0), min(ball[5] - x, w)
+            if j1 > j0:
+                ok_bottom[j0:j1] = False
+        ok_top = heights < clip
+        jj = self._cols[:w]
+        j = np.concatenate([jj[ok_top], jj[ok_bottom]])
+        t = np.concatenate([heights[ok_top], counts[ok_bottom] / self.goal_ratio])
+        if j.size == 0:  # cut all along, top and bottom: as tall as the frame
+            return float(self.height), 0.0
+        if j.min() == j.max():
+            return float(t.mean()), 0.0
+        return _fit_line(j, t)
+
+    # ------------------------------------------------------------- features
+    def features(self, robot_xy, robot_theta, ball_xy, image_rows=None) -> dict[str, np.ndarray]:
+        """Render and measure every pose (N fields or free-standing poses). With
+        ``image_rows`` (one index per pose) the images are kept in ``last_images``."""
+        robot_xy = np.atleast_2d(np.asarray(robot_xy, dtype=float))
+        ball_xy = np.atleast_2d(np.asarray(ball_xy, dtype=float))
+        robot_theta = np.atleast_1d(np.asarray(robot_theta, dtype=float))
+        n = robot_xy.shape[0]
+        rows = []
+        render, measure = self.camera.render, self.measure
+        rl, tl, bl = robot_xy.tolist(), robot_theta.tolist(), ball_xy.tolist()
+        keep = None if image_rows is None else np.asarray(image_rows).tolist()
+        for i in range(n):
+            img = self._scratch if keep is None else self.last_images[keep[i]]
+            render(rl[i], tl[i], bl[i], img)
+            rows.append(measure(img))
+        cols = list(zip(*rows)) if rows else [()] * (len(FEATURE_KEYS) + len(OUTLINE_KEYS))
+        feat = {}
+        for k, col in zip(FEATURE_KEYS + OUTLINE_KEYS, cols):
+            feat[k] = np.array(col, dtype=bool if k.endswith("_seen") else np.float64)
+        return feat
+
+    # --------------------------------------------------------------- mapper
+    def reset(self, world, idx) -> None:
+        """Seed the lost-side memory of fields idx from where the objects really are
+        (as ``GeometricMapper.reset``), and clear their delay line."""
+        idx = np.atleast_1d(np.asarray(idx))
+        truth = project_features(world.robot_xy[idx], world.robot_theta[idx], world.ball_xy[idx],
+                                 self.fp, self.cam, self.sp)
+        self.ball_memory[idx] = truth["ball_side"]
+        self.goal_memory[idx] = truth["goal_side"]
+        if self.noise is not None:
+            self.noise.reset(idx)
+
+    def map(self, world, idx=None) -> np.ndarray:
+        """States of all fields (or of fields idx) from their camera images; updates memory."""
+        sel = np.arange(self.n) if idx is None else np.atleast_1d(np.asarray(idx))
+        feat = self.features(world.robot_xy[sel], world.robot_theta[sel], world.ball_xy[sel], image_rows=sel)
+        bm, gm = self.ball_memory[sel], self.goal_memory[sel]
+        if self.noise is not None:
+            out, feat = self.noise.states(feat, None if idx is None else sel, bm, gm, self.sp)
+        else:
+            out = classify(feat, bm, gm, self.sp)
+        self.ball_memory[sel], self.goal_memory[sel] = bm, gm
+        self.last_features = feat
+        return out
+
+    def map_poses(self, robot_xy, robot_theta, ball_xy) -> np.ndarray:
+        """States of free-standing poses, memory seeded from the true sides, no noise, no side effects."""
+        feat = self.features(robot_xy, robot_theta, ball_xy)
+        truth = project_features(robot_xy, robot_theta, ball_xy, self.fp, self.cam, self.sp)
+        return classify(feat, truth["ball_side"].copy(), truth["goal_side"].copy(), self.sp)
+
+    def image(self, i: int = 0) -> np.ndarray:
+        """The camera image field i was last mapped from."""
+        return self.last_images[i]
+
+
+def _fit_columns(t: np.ndarray, jj: np.ndarray):
+    """Least-squares line (a, b), t ~ a + b j, through heights t at columns j = 0..w-1
+    (closed-form sums over j: this runs once a frame)."""
+    w = t.shape[0]
+    if w == 1:
+        return float(t[0]), 0.0
+    s_t = float(t.sum())
+    s_jt = float(np.dot(jj[:w], t))
+    s_j = w * (w - 1) / 2.0
+    s_jj = (w - 1) * w * (2 * w - 1) / 6.0
+    b = (w * s_jt - s_j * s_t) / (w * s_jj - s_j * s_j)
+    return (s_t - b * s_j) / w, b
+
+
+def _fit_line(j: np.ndarray, t: np.ndarray):
+    """Least-squares line through (j, t): (a, b) with t ~ a + b j."""
+    if j.shape[0] == 1:
+        return float(t[0]), 0.0
+    jm, tm = j.mean(), t.mean()
+    dj = j - jm
+    b = float(np.dot(dj, t - tm) / np.dot(dj, dj))
+    return float(tm - b * jm), b
+
+
+def agreement(n_poses: int = 20000, seed: int = 0, sampler: str = "anywhere", params: Params | None = None,
+              return_poses: bool = False):
+    """Share of poses whose vision state equals the geometric state (noise off).
+
+    ``sampler``: "anywhere" (``core.starts.sample_anywhere``) or "focused"
+    (``core.starts._sample_focused``, half the poses facing the goal and half with
+    the ball in view). Returns a dict of rates (overall, per sub-state, and the
+    shares of poses that see the ball / the goal); with ``return_poses`` also the
+    poses and both state arrays."""
+    from . import states as S
+    from .starts import _sample_focused, sample_anywhere
+
+    params = params or Params()
+    rng = np.random.default_rng(seed)
+    draw = {"anywhere": sample_anywhere, "focused": _sample_focused}[sampler]
+    robot, theta, ball = draw(rng, n_poses, params)
+    geo = GeometricMapper(1, params.field, params.camera, params.states).map_poses(robot, theta, ball)
+    vis = VisionMapper(1, params).map_poses(robot, theta, ball)
+    cg, cv = S.substate_components(geo), S.substate_components(vis)
+    rates = {"n": int(n_poses), "sampler": sampler, "agreement": float(np.mean(geo == vis)),
+             "ball_seen": float(np.mean(S.ball_visible(geo))), "goal_seen": float(np.mean(S.goal_visible(geo)))}
+    for k in cg:
+        rates[k] = float(np.mean(cg[k] == cv[k]))
+    if return_poses:
+        return rates, (robot, theta, ball), geo, vis
+    return rates
