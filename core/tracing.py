@@ -21,14 +21,26 @@ _COMP_LABELS = {
 
 def marked_labels(state: int, true_state: int) -> tuple[str, str, int]:
     """Ball and goal labels in Table 1 style with '*' on each sub-state that differs
-    from the true state, and the number of such sub-states."""
+    from the true state, and the number of such sub-states. A lost object shows the
+    side it was lost into (``DL``/``DR``, paper 4.1a); the wrong side is a wrong position."""
     got = S.substate_components(state)
     want = S.substate_components(true_state)
+    got_sub = dict(zip(("ball", "goal"), (int(x) for x in S.decode(state))))
+    want_sub = dict(zip(("ball", "goal"), (int(x) for x in S.decode(true_state))))
+    lost_left = {"ball": S.BALL_LOST_LEFT, "goal": S.GOAL_LOST_LEFT}
     parts, errors = {}, 0
     for k, names in _COMP_LABELS.items():
+        obj = k.split("_")[0]
         g, w = int(got[k]), int(want[k])
-        text = "D" if g < 0 else names[g]
-        if g != w:
+        wrong = g != w
+        if g < 0:
+            text = "D"
+            if k.endswith("_pos"):
+                text = "DL" if got_sub[obj] == lost_left[obj] else "DR"
+                wrong = wrong or got_sub[obj] != want_sub[obj]
+        else:
+            text = names[g]
+        if wrong:
             text += "*"
             errors += 1
         parts[k] = text

@@ -12,8 +12,10 @@ def register(sub) -> None:
     p.add_argument("--policy", default="random",
                    help="random (default), or a controller name (fuzzy, servo1, servo2) or a qtable.npz path")
     p.add_argument("--mapper", default="geometric", choices=["geometric", "vision"])
-    p.add_argument("--noise", default="none", help="none or paper (Section 7b)")
-    p.add_argument("--delay-frames", type=int, default=0)
+    p.add_argument("--noise", default="none", choices=["none", "paper", "paper+delay"],
+                   help="sensor noise of Section 7b: none, paper (missed and phantom edges, transmitter), "
+                        "paper+delay (and the 2-frame delay)")
+    p.add_argument("--delay-frames", type=int, default=0, help="sensor delay in frames (paper 7b: 2)")
     p.add_argument("--max-actions", type=int, default=60, help="stop after this many actions")
     p.add_argument("--save-frames", metavar="DIR", help="write the camera image of every time step as PNG")
     p.add_argument("--json", action="store_true", help="one JSON object per time step")
@@ -37,4 +39,8 @@ def run(args) -> int:
         print(f"{r['time_step']:>4} {step:>5}  {r['ball']:<8} {r['goal']:<12} {r['left']:>1} {r['right']:>1}  {err:>6}")
     last = rows[-1] if rows else {}
     print(f"outcome: {last.get('outcome')}")
+    if rows:
+        n = len(rows)
+        correct = sum(r["errors"] == 0 for r in rows)
+        print(f"time steps mapped completely correctly: {correct}/{n} ({100.0 * correct / n:.0f}%; the paper saw about 60% in a shooting run, 6.2)")
     return 0
