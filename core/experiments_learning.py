@@ -34,10 +34,10 @@ def runs_for(figure: str) -> list[tuple[str, dict]]:
     raise ValueError(f"unknown figure {figure!r}")
 
 
-def run_figure(figure: str, steps: int = 12_000_000, seed: int = 0, fields: int = 512, alpha: float | None = None,
-               out: str | None = None, progress=None) -> dict:
+def run_figure(figure: str, steps: int = 12_000_000, seed: int = 0, fields: int = 2048, alpha: float | None = None,
+               out: str | None = None, progress=None, workers: int = 1) -> dict:
     """Train every curve of the figure; returns {name: {"metrics": [...], "summary": {...}}}."""
-    base = TrainConfig(steps=steps, seed=seed, fields=fields)
+    base = TrainConfig(steps=steps, seed=seed, fields=fields, workers=workers)
     if alpha is not None:
         base = replace(base, alpha=alpha)
     results = {}
@@ -78,10 +78,10 @@ def plot(path: str, figure: str, results: dict) -> None:
         ax.plot(xs, ys, styles.get(name, "-"), label=f"sum max Q, {name}")
     lem = results.get("lem")
     if lem:
-        for sh in lem["summary"]["shifts"]:
+        for j, sh in enumerate(lem["summary"]["shifts"]):
             x = sh["step"] / 1e6
-            ax.annotate(f"S{sh['to_stage'] - 1}->S{sh['to_stage']}", xy=(x, 0), xytext=(x, ax.get_ylim()[1] * 0.15),
-                        arrowprops={"arrowstyle": "->"}, ha="center")
+            ax.annotate(f"S{sh['to_stage'] - 1}->S{sh['to_stage']} ({x:.2f}M)", xy=(x, 0),
+                        xytext=(x, ax.get_ylim()[1] * (0.12 + 0.1 * j)), arrowprops={"arrowstyle": "->"}, ha="center")
         ax2 = ax.twinx()
         ax2.plot([m["step"] / 1e6 for m in lem["metrics"]], [m["delta_q_all"] for m in lem["metrics"]], "s",
                  ms=2, mfc="none", color="grey", alpha=0.5, label="delta Q (S1+S2+S3), lem")

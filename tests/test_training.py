@@ -56,3 +56,16 @@ def test_train_command_rejects_bad_flags(tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "alpha" in r.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_fig8_experiment_writes_curves_for_every_run(tmp_path):
+    import csv
+
+    r = subprocess.run([sys.executable, "-m", "app.cli", "experiment", "fig8", "--steps", "40000", "--workers", "1",
+                        "--out", str(tmp_path), "--quiet", "--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.DictReader(open(tmp_path / "fig8.csv")))
+    assert {row["run"] for row in rows} == {"lem", "no-lem", "lem-S1-only", "lem-S1+S2"}
+    assert (tmp_path / "fig8.png").stat().st_size > 1000
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["lem"]["steps"] >= 40000

@@ -102,7 +102,41 @@ def run_gamma(args) -> int:
                          f"trajectories from start #{res['shown_start']}", text, res)
 
 
+def _run_figure(args, figure: str) -> int:
+    from core import experiments_learning as L
+
+    steps = 12_000_000 if args.steps is None else args.steps
+    last = {}
+
+    def progress(name, trainer):
+        if not args.quiet and trainer.primitives - last.get(name, 0) >= 1_000_000:
+            last[name] = trainer.primitives
+            sys.stderr.write(f"\r  {figure} {name}: {trainer.primitives:>12,} / {steps:,} steps, "
+                             f"stage {trainer.curriculum.stage}  ")
+            sys.stderr.flush()
+
+    res = L.run_figure(figure, steps=steps, seed=args.seed, workers=args.workers, out=args.out, progress=progress)
+    if not args.quiet:
+        sys.stderr.write("\n")
+    print(L.table(figure, res))
+    print(f"wrote {os.path.join(args.out, figure + '.csv')}")
+    print(f"wrote {os.path.join(args.out, figure + '.png')}")
+    if args.json:
+        print(json.dumps({name: r["summary"] for name, r in res.items()}, default=float))
+    return 0
+
+
+def run_fig8(args) -> int:
+    return _run_figure(args, "fig8")
+
+
+def run_fig9(args) -> int:
+    return _run_figure(args, "fig9")
+
+
 EXPERIMENTS = {
+    "fig8": run_fig8,
+    "fig9": run_fig9,
     "table2": run_table2,
     "delay": run_delay,
     "sim2real": run_sim2real,
