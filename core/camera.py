@@ -44,6 +44,7 @@ from __future__ import annotations
 import functools
 import math
 
+import cv2
 import numpy as np
 
 from .params import CameraParams, FieldParams, Params
@@ -168,21 +169,19 @@ class Camera:
     # ------------------------------------------------------------ rendering
     def render(self, robot_xy, robot_theta, ball_xy, out: np.ndarray | None = None) -> np.ndarray:
         """RGB uint8 image (height_px, width, 3) of one pose; drawn into ``out`` if given."""
-        import cv2
-
         img = out if out is not None else np.empty((self.height, self.width, 3), np.uint8)
         np.copyto(img, self.background)
         ball, goal = self.project(robot_xy, robot_theta, ball_xy)
         ball_behind_goal = float(ball_xy[1]) > self.fp.half
         if ball is not None and ball_behind_goal:
-            self._draw_ball(cv2, img, ball)
+            self._draw_ball(img, ball)
         if goal is not None:
-            self._draw_goal(cv2, img, goal)
+            self._draw_goal(img, goal)
         if ball is not None and not ball_behind_goal:
-            self._draw_ball(cv2, img, ball)
+            self._draw_ball(img, ball)
         return img
 
-    def _draw_goal(self, cv2, img, goal) -> None:
+    def _draw_goal(self, img, goal) -> None:
         uL, uR, zL, zR = goal
         # columns whose centres lie on the panel; its sides are vertical, so these are exact
         cl = math.ceil(uL + self.half_w - 0.5)
@@ -245,7 +244,7 @@ class Camera:
                     img[p, c:end + 1] = ramp[i0:stop if stop >= 0 else None:stride]
             c = end + 1
 
-    def _draw_ball(self, cv2, img, ball) -> None:
+    def _draw_ball(self, img, ball) -> None:
         u, v, rad = ball
         if abs(u) - rad > self.half_w + 1 or v - rad > self.half_h + 1:
             return
@@ -276,8 +275,6 @@ def annotate(image: np.ndarray, features: dict | None = None, state_label: str |
     ``features`` is a mapper's ``last_features``; field ``index`` is drawn. The
     vision mapper's features carry the detected outlines (``ball_v``, ``goal_uL`` ...);
     for features without them only the centres are marked."""
-    import cv2
-
     h, w = image.shape[:2]
     big = cv2.resize(image, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
     band = 14

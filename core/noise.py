@@ -198,7 +198,7 @@ class NoisyMapper:
     Same interface as the mapper it wraps; ``map_poses`` stays noise-free (it serves
     to pick start states). ``name`` is the wrapped mapper's."""
 
-    def __init__(self, base_mapper, noise="paper", delay_frames: int | None = None,
+    def __init__(self, base_mapper, noise=None, delay_frames: int | None = None,
                  rng: np.random.Generator | None = None):
         self.base = base_mapper
         self.name = base_mapper.name

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from .camera import GOAL_BLUE, WALL, Camera
@@ -78,8 +79,6 @@ class VisionMapper:
 
     def __init__(self, n_fields: int, params: Params | None = None, noise=None, delay_frames: int | None = 0,
                  rng: np.random.Generator | None = None):
-        import cv2
-
         cv2.setNumThreads(1)  # 80x60 images: threads cost more than they save
         self.params = params or Params()
         self.n = int(n_fields)
@@ -110,7 +109,7 @@ class VisionMapper:
         self._sat_wall_column = sat_wall * hr
         self._per_sat = 1.0 / (sat_goal - sat_wall)
         self._sat_cut = self._sat_wall_column + (hr - 0.02) / self._per_sat  # column cut by the frame top
-        self._cols_int = np.arange(self.width, dtype=np.int64)
+        self._sum_weights = np.stack([np.ones(self.width), self._cols])  # sum t, sum j t
         self.noise = None
         if noise not in (None, "none") or delay_frames:
             from .noise import NoiseModel
@@ -121,17 +120,15 @@ class VisionMapper:
     def measure(self, image: np.ndarray) -> tuple:
         """Features of one RGB image: (ball_seen, ball_x, ball_d, goal_seen, goal_x,
         goal_h, goal_o) followed by the outline values of ``OUTLINE_KEYS``."""
-        import cv2
-
         cv2.cvtColor(image, cv2.COLOR_RGB2HSV, self._hsv)
         cv2.extractChannel(self._hsv, 0, self._hue)
         cv2.threshold(self._hue_low, BALL_HUE_MAX, 255, cv2.THRESH_BINARY_INV, self._ball_mask)
         cv2.threshold(self._hue_up, GOAL_HUE_MIN - 1, 255, cv2.THRESH_BINARY, self._goal_up)
-        ball = self._measure_ball(cv2)
-        goal = self._measure_goal(cv2, ball)
+        ball = self._measure_ball()
+        goal = self._measure_goal(ball)
         return ball[:3] + goal[:4] + (ball[3],) + goal[4:]
 
-    def _measure_ball(self, cv2):
+    def _measure_ball(self):
         """(seen, x, d, v, x0, x1): normalised centre, diameter px, centre px below the
         horizon, and the covered columns [x0, x1)."""
         m = self._ball_mask
@@ -155,7 +152,7 @@ class VisionMapper:
             rad = self.ball_floor_ratio * v
             u = (x + w - rad if x == 0 else x + rad) - self.half_w
             return True, u / self.half_w, 2.0 * rad, v, x, x + w
-        fit = self._fit_circle(cv2, m, x, y, w, h)
+        fit = self._fit_circle(m, x, y, w, h)
         if fit is not None:
             u, v, rad = fit
             d = 2.0 * rad
@@ -165,7 +162,7 @@ class VisionMapper:
             v = y + d / 2.0
         return True, u / self.half_w, d, v, x, x + w
 
-    def _fit_circle(self, cv2, m, x, y, w, h):
+    def _fit_circle(self, m, x, y, w, h):
         """Least-squares circle (Kasa) through the region's boundary, without the
         points on the image edge; (u, v, radius) in px, or None if too few points."""
         contours, _ = cv2.findContours(m[y:y + h, x:x + w], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
@@ -187,7 +184,7 @@ class VisionMapper:
             return None
         return cx + 0.5 - self.half_w, cy + 0.5, math.sqrt(r2) + CIRCLE_FIT_OFFSET
 
-    def _measure_goal(self, cv2, ball):
+    def _measure_goal(self, ball):
         """(seen, x, h, o, uL, uR, tL, tR, bL, bR): see the module docstring."""
         up = self._goal_up
         x, y, w, h = cv2.boundingRect(up)
@@ -199,11 +196,11 @@ class VisionMapper:
         # saturation of wall-and-panel pixels is linear in the share the panel covers
         sat = cv2.reduce(self._hsv_up[:, x:x + w], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[0, :, 1]
         if sat.max() < self._sat_cut:
-            a, b = _fit_columns(sat, self._cols_int)
+            a, b = _fit_columns(self._sum_weights[:, :w] @ sat, w)
             a, b = (a - self._sat_wall_column) * self._per_sat, b * self._per_sat
         else:  # near: the frame cuts the top edge somewhere; add what the bottom edge says
             heights = (sat - self._sat_wall_column) * self._per_sat
-            a, b = self._fit_near(cv2, x, w, heights, hr - 0.02, ball)
+            a, b = self._fit_near(x, w, heights, hr - 0.02, ball)
         tL, tR = a - 0.5 * b, a + (w - 0.5) * b  # at the two side edges
         bL, bR = min(tL * self.goal_ratio, below), min(tR * self.goal_ratio, below)
         tL, tR = min(tL, hr), min(tR, hr)
@@ -213,7 +210,7 @@ class VisionMapper:
         return (True, (uL + uR) / (2.0 * self.half_w), hmax, (hR - hL) / hmax if hmax > 0 else 0.0,
                 uL, uR, tL, tR, bL, bR)
 
-    def _fit_near(self, cv2, x, w, heights, clip, ball):
+    def _fit_near(self, x, w, heights, clip, ball):
         """The top edge of a near panel, (a, b) as in ``_fit_line``, from the columns
         where the frame does not cut it, and from the bottom edge (scaled by the
         panel's proportions) where neither the frame nor the ball cuts that."""
@@ -294,14 +291,12 @@ class VisionMapper:
         return self.last_images[i]
 
 
-def _fit_columns(t: np.ndarray, jj: np.ndarray):
-    """Least-squares line (a, b), t ~ a + b j, through heights t at columns j = 0..w-1
-    (closed-form sums over j: this runs once a frame)."""
-    w = t.shape[0]
+def _fit_columns(sums, w: int):
+    """Least-squares line (a, b), t ~ a + b j, through heights t at columns j = 0..w-1,
+    from ``sums`` = (sum t, sum j t) (closed-form sums over j: this runs every frame)."""
+    s_t, s_jt = float(sums[0]), float(sums[1])
     if w == 1:
-        return float(t[0]), 0.0
-    s_t = float(t.sum())
-    s_jt = float(np.dot(jj[:w], t))
+        return s_t, 0.0
     s_j = w * (w - 1) / 2.0
     s_jj = (w - 1) * w * (2 * w - 1) / 6.0
     b = (w * s_jt - s_j * s_t) / (w * s_jj - s_j * s_j)

@@ -1,0 +1,49 @@
+"""How well the vision mapper agrees with the geometric one, and how wrong the paper's noise is.
+
+Prints, one line each (a script can read them):
+
+``vision_agreement sampler=S n=N agreement=A ball_pos=... goal_orient=... ball_seen=... goal_seen=...``
+    noise off: the share of N random poses whose vision state equals the geometric
+    state (``core.vision.agreement``), overall and per sub-state, for the samplers
+    ``anywhere`` (``core.starts.sample_anywhere``) and ``focused``
+    (``core.starts._sample_focused``), with the shares of poses that see ball and goal;
+``noise_rates mapper=M noise=paper frames=F correct=C completely_wrong=W ...``
+    the paper preset along random-policy rollouts (``core.noise.mapping_rates``):
+    shares of frames mapped completely correctly / completely wrongly, over all frames
+    and over those whose true state sees both ball and goal (Table 1's situation);
+    the paper (6.2): about 0.60 and 0.15.
+
+    python benchmarks/vision_agreement.py                 # 20000 poses a sampler
+    python benchmarks/vision_agreement.py --poses 50000 --seed 1
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--poses", type=int, default=20000, help="random poses a sampler (default 20000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fields", type=int, default=64, help="fields of the noise rollouts (default 64)")
+    p.add_argument("--primitives", type=int, default=1500, help="frames of the noise rollouts (default 1500)")
+    args = p.parse_args()
+
+    from core.noise import mapping_rates
+    from core.vision import agreement
+
+    for sampler in ("anywhere", "focused"):
+        r = agreement(args.poses, seed=args.seed, sampler=sampler)
+        subs = " ".join(f"{k}={r[k]:.4f}" for k in ("ball_pos", "ball_size", "goal_pos", "goal_size", "goal_orient"))
+        print(f"vision_agreement sampler={sampler} n={r['n']} agreement={r['agreement']:.4f} {subs} "
+              f"ball_seen={r['ball_seen']:.3f} goal_seen={r['goal_seen']:.3f}")
+    for mapper in ("geometric", "vision"):
+        r = mapping_rates("paper", mapper, n_fields=args.fields, n_primitives=args.primitives, seed=args.seed)
+        print(f"noise_rates mapper={mapper} noise=paper frames={r['frames']} correct={r['correct']:.3f} "
+              f"completely_wrong={r['completely_wrong']:.3f} errors_per_frame={r['errors_per_frame']:.2f} "
+              f"both_seen={r['both_seen']:.3f} correct_both_seen={r['correct_both_seen']:.3f} "
+              f"completely_wrong_both_seen={r['completely_wrong_both_seen']:.3f} paper_correct=0.60 paper_wrong=0.15")
+
+
+if __name__ == "__main__":
+    main()
