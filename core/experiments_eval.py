@@ -115,7 +115,7 @@ def table_text(rows: list[dict], key_cols: list[str], paper_cols: list[tuple[str
                   _num(r["mean_time_steps"]), f"{r['goals']}/{r['outs']}/{r['timeouts']}"]
         for k, _ in paper_cols:
             v = r.get(k)
-            cells.append(_pct(v) if k.endswith("success") else _num(v) if isinstance(v, float) else str(v or "-"))
+            cells.append(_pct(v) if "success" in k else _num(v) if isinstance(v, float) else str(v or "-"))
         lines.append(cells)
     widths = [max(len(h), *(len(c[i]) for c in lines)) for i, h in enumerate(head)]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths)
@@ -334,21 +334,30 @@ def gamma(gammas=(0.6, 0.8, 0.95), episodes: int = 1000, seed: int = 0, starts: 
           steps: int | None = None, out: str | None = None, progress=None, workers: int = 1,
           qtables: dict | None = None):
     """Policies trained with each gamma; success and mean steps against gamma; trajectories of
-    every policy from one start (Fig 7 b/c). The start shown is the first of the evaluation set
-    from which every policy scores and the primitives to the goal of the smallest and the
-    largest gamma differ most (an illustration, chosen by that rule)."""
+    every policy from one start (Fig 7 b/c). The start shown is chosen by a rule (it is an
+    illustration): among the starts from which every policy scores, each within its own 90th
+    percentile of primitives to the goal (no long dithering), the one where the largest and
+    the smallest gamma differ most."""
     params = Params()
     qtables = dict(qtables or {})
     results = {}
+    last_shift = {}
     for g in gammas:
         if g not in qtables:
             qtables[g], meta = train_policy(steps, seed, progress, workers, gamma=float(g))
             _save_q(out, f"qtable_gamma{g:g}.npz", qtables[g], meta)
+            # a high gamma makes Eqn 8's epsilon small: LEM shifts late, and the last sets get little training
+            last_shift[g] = meta["shifts"][-1]["step"] if meta.get("shifts") else None
         c = make_controller("learned", params, qtable=qtables[g])
         results[g] = evaluate(c, episodes=episodes, seed=seed, starts=starts, params=params)
-    rows = [_row(results[g].summary(), gamma=g) for g in gammas]
+    rows = [_row(results[g].summary(), gamma=g, last_lem_shift=last_shift.get(g)) for g in gammas]
     lo, hi = min(gammas), max(gammas)
-    all_goal = np.all([results[g].outcome == 1 for g in gammas], axis=0)
+    ok = []
+    for g in gammas:
+        goal = results[g].outcome == 1
+        p90 = np.percentile(results[g].primitives[goal], 90) if goal.any() else -1
+        ok.append(goal & (results[g].primitives <= p90))
+    all_goal = np.all(ok, axis=0)
     pick = None
     if all_goal.any():
         diff = np.where(all_goal, results[hi].primitives - results[lo].primitives, -10**9)
@@ -397,16 +406,24 @@ def _plot_gamma(path, rows, trails, params, episodes, seed):
     a2.set_xlabel("discount factor gamma")
     a2.set_ylabel("mean steps to the goal")
     a2.legend(fontsize=8)
+    half = params.field.half
+    edge = half + 20 * params.field.field_size / (320 - 2 * 20)  # draw_field's 20 px margin, in metres
     for j, (g, t) in enumerate(trails.items()):
         tr = t["trail"]
         img = draw_field(tr["robot"][-1], tr["theta"][-1], tr["ball"][-1], params, size=320,
-                         trails=[[tuple(p) for p in tr["robot"]], [tuple(p) for p in tr["ball"]]])
+                         trails=[[tuple(p) for p in tr["robot"]]])
         ax = fig.add_subplot(grid[1, j])
-        ax.imshow(img)
+        ax.imshow(img, extent=(-edge, edge, -edge, edge))
+        ax.plot(tr["ball"][:, 0], tr["ball"][:, 1], "-", color="magenta", lw=1)
+        ax.plot(*tr["robot"][0], "o", color="yellow", ms=4)
+        ax.plot(*tr["ball"][0], "o", color="magenta", ms=4)
+        ax.set_xlim(-edge, edge)
+        ax.set_ylim(-edge, edge)
         ax.set_axis_off()
         outcome = {1: "goal", 2: "out", 3: "timeout"}[t["outcome"]]
         ax.set_title(f"gamma {g:g}: {outcome}, {t['actions']} actions, {t['primitives']} steps", fontsize=8)
-    fig.suptitle(f"Discount factor (Fig 7 b/c): {episodes} attempts, seed {seed}; trajectories from one start",
+    fig.suptitle(f"Discount factor (Fig 7 b/c): {episodes} attempts, seed {seed}; trajectories from one start "
+                 "(robot yellow, ball magenta, dots at the start)",
                  fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -96,7 +96,8 @@ def run_gamma(args) -> int:
         raise ValueError(f"--gammas must be comma-separated values in (0, 1), got {args.gammas!r}")
     res = X.gamma(gammas, _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
                   None if args.quiet else _progress("policy"), workers=args.workers)
-    text = X.table_text(res["rows"], ["gamma"], [("shown_primitives", "shown start: steps")])
+    text = X.table_text(res["rows"], ["gamma"], [("last_lem_shift", "last LEM shift (step)"),
+                                                  ("shown_primitives", "shown start: time steps")])
     return _finish(args, "Discount factor (paper Fig 7 b/c): a small discount (gamma near 1) 'takes many steps "
                          "to ensure the success', a large one (small gamma) 'tries to shoot immediately'; "
                          f"trajectories from start #{res['shown_start']}", text, res)
