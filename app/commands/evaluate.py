@@ -20,6 +20,10 @@ def register(sub) -> None:
     p.add_argument("--noise", default="none", choices=["none", "paper"])
     p.add_argument("--delay-frames", type=int, default=0, help="sensor delay in 33 ms frames (paper 7b: 2)")
     p.add_argument("--max-primitives", type=int, default=None, help="step cap per attempt (default 1000 = 33 s)")
+    p.add_argument("--servo-saturation", choices=["clip", "scale"], default=None,
+                   help="servo: clip each wheel (default) or scale both wheels together (core/controllers.py)")
+    p.add_argument("--servo-gain-time", type=float, default=None,
+                   help="servo: time unit of k_theta and k_l in s (default 0.033: per video frame)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on the last line")
     p.set_defaults(func=run)
 
@@ -30,7 +34,19 @@ def run(args) -> int:
 
     if args.controller == "learned" and not args.qtable:
         raise ValueError("--controller learned needs --qtable FILE (make one with lemsoccer train)")
-    controller = make_controller(args.controller, qtable=args.qtable)
+    servo = None
+    if args.servo_saturation or args.servo_gain_time:
+        from dataclasses import replace
+
+        from core.controllers import ServoParams
+
+        if args.controller not in ("servo1", "servo2"):
+            raise ValueError("--servo-* options need --controller servo1 or servo2")
+        if args.servo_gain_time is not None and args.servo_gain_time <= 0:
+            raise ValueError("--servo-gain-time must be positive")
+        servo = replace(ServoParams(), **{k: v for k, v in (("saturation", args.servo_saturation),
+                                                            ("gain_time", args.servo_gain_time)) if v})
+    controller = make_controller(args.controller, qtable=args.qtable, servo=servo)
     res = evaluate(controller, episodes=args.episodes, seed=args.seed, starts=args.starts, mapper=args.mapper,
                    noise=args.noise, delay_frames=args.delay_frames, max_primitives=args.max_primitives)
     s = res.summary()
@@ -38,7 +54,8 @@ def run(args) -> int:
         print(json.dumps(s))
         return 0
     lo, hi = s["ci95"]
-    print(f"{s['controller']}: {s['episodes']} attempts (seed {s['seed']}, starts {s['starts']}, mapper {s['mapper']}, "
+    extra = f", servo {servo}" if servo else ""
+    print(f"{s['controller']}{extra}: {s['episodes']} attempts (seed {s['seed']}, starts {s['starts']}, mapper {s['mapper']}, "
           f"noise {s['noise']}, delay {s['delay_frames']})")
     print(f"  success {100 * s['success_rate']:.1f}%  (95% CI {100 * lo:.1f}-{100 * hi:.1f}%)   "
           f"goals {s['goals']}  out {s['outs']}  timeout {s['timeouts']}")
