@@ -7,6 +7,9 @@ Prints, one line each (a script can read them):
     state (``core.vision.agreement``), overall and per sub-state, for the samplers
     ``anywhere`` (``core.starts.sample_anywhere``) and ``focused``
     (``core.starts._sample_focused``), with the shares of poses that see ball and goal;
+``vision_boundary sampler=S disagreements=K at_boundary=K ...``
+    how many of the disagreeing poses a turn of at most 0.5 degree or a move of at most
+    3 cm flips in the geometric mapper too (``core.vision.boundary_check``);
 ``noise_rates mapper=M noise=paper frames=F correct=C completely_wrong=W ...``
     the paper preset along random-policy rollouts (``core.noise.mapping_rates``):
     shares of frames mapped completely correctly / completely wrongly, over all frames
@@ -30,13 +33,18 @@ def main() -> None:
     args = p.parse_args()
 
     from core.noise import mapping_rates
-    from core.vision import agreement
+    from core.vision import BOUNDARY_MOVES_M, BOUNDARY_ROTATIONS_DEG, agreement, boundary_check
 
     for sampler in ("anywhere", "focused"):
         r = agreement(args.poses, seed=args.seed, sampler=sampler)
         subs = " ".join(f"{k}={r[k]:.4f}" for k in ("ball_pos", "ball_size", "goal_pos", "goal_size", "goal_orient"))
         print(f"vision_agreement sampler={sampler} n={r['n']} agreement={r['agreement']:.4f} {subs} "
               f"ball_seen={r['ball_seen']:.3f} goal_seen={r['goal_seen']:.3f}")
+        b = boundary_check(args.poses, seed=args.seed, sampler=sampler)
+        print(f"vision_boundary sampler={sampler} n={args.poses} disagreements={b['disagreements']} "
+              f"at_boundary={b['at_boundary']} by_turn={b['turns']} by_move={b['moves']} "
+              f"to_vision_state={b['to_vision_state']} max_turn_deg={max(BOUNDARY_ROTATIONS_DEG)} "
+              f"max_move_m={max(BOUNDARY_MOVES_M)}")
     for mapper in ("geometric", "vision"):
         r = mapping_rates("paper", mapper, n_fields=args.fields, n_primitives=args.primitives, seed=args.seed)
         print(f"noise_rates mapper={mapper} noise=paper frames={r['frames']} correct={r['correct']:.3f} "

@@ -192,6 +192,19 @@ def _goal_sides(goal_h, goal_o):
     return hL, hR
 
 
+def store_features(last, feat, idx, n):
+    """``last_features`` after mapping fields idx (None: all): the features of every
+    field as last measured, so field i's entry is always field i's."""
+    if idx is None or last is None:
+        if idx is None:
+            return feat
+        last = {k: np.zeros(n, dtype=v.dtype) for k, v in feat.items()}
+    for k, v in feat.items():
+        if k in last:
+            last[k][idx] = v
+    return last
+
+
 class NoisyMapper:
     """Any mapper (geometric or vision) with the noise and delay of paper 7b.
 
@@ -225,7 +238,7 @@ class NoisyMapper:
         bm, gm = self.ball_memory[sel], self.goal_memory[sel]
         out, noisy = self.noise.states(feat, None if idx is None else sel, bm, gm, self.sp)
         self.ball_memory[sel], self.goal_memory[sel] = bm, gm
-        self.last_features = noisy
+        self.last_features = store_features(self.last_features, noisy, None if idx is None else sel, self.n)
         return out
 
     def map_poses(self, robot_xy, robot_theta, ball_xy) -> np.ndarray:

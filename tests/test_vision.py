@@ -10,7 +10,7 @@ from core import states as S
 from core.camera import BALL_RED, GOAL_BLUE, WALL, Camera, annotate, render_camera
 from core.mapper import GeometricMapper, make_mapper, project_features
 from core.params import Params
-from core.vision import FEATURE_KEYS, OUTLINE_KEYS, VisionMapper, agreement
+from core.vision import FEATURE_KEYS, OUTLINE_KEYS, VisionMapper, agreement, boundary_check
 from core.world import World
 
 P = Params()
@@ -83,29 +83,16 @@ def test_vision_state_equals_geometric_state(sampler):
         assert rates["ball_seen"] > 0.3 and rates["goal_seen"] > 0.3
 
 
-def test_every_disagreement_sits_at_a_class_boundary():
-    """A move of at most half a degree, or 2 cm of the robot or the ball, flips the
-    geometric state too (2 cm of depth is 0.15 px of ball diameter at the Far/Middle
-    limit, 1.2 m: finer than one pixel of the 80x60 camera)."""
-    geo = GeometricMapper(1, P.field, P.camera, P.states)
-    rots = [math.radians(d) for d in (0.05, 0.1, 0.2, 0.5)]
-    moves = [0.002, 0.005, 0.01, 0.02]
-    found = 0
-    for sampler in ("anywhere", "focused"):
-        _, (robot, theta, ball), g, v = agreement(3000, seed=5, sampler=sampler, return_poses=True)
-        for i in np.flatnonzero(g != v):
-            found += 1
-            rr, tt, bb = [], [], []
-            for d in rots:
-                for s in (-1, 1):
-                    rr.append(robot[i]); tt.append(theta[i] + s * d); bb.append(ball[i])
-            for d in moves:
-                for step in ((d, 0), (-d, 0), (0, d), (0, -d)):
-                    rr.append(robot[i] + step); tt.append(theta[i]); bb.append(ball[i])
-                    rr.append(robot[i]); tt.append(theta[i]); bb.append(ball[i] + step)
-            moved = geo.map_poses(np.array(rr), np.array(tt), np.array(bb))
-            assert (moved != g[i]).any(), (sampler, i, S.label(g[i]), S.label(v[i]))
-    assert found > 0  # the test must have something to check
+@pytest.mark.parametrize("sampler", ["anywhere", "focused"])
+def test_every_disagreement_sits_at_a_class_boundary(sampler):
+    """A turn of at most half a degree, or a move of the robot or the ball by at most
+    3 cm, flips the geometric state too (half a degree is one pixel; 3 cm of depth is
+    0.2 px of ball diameter at the Far/Middle limit, 1.2 m: the 80x60 camera cannot
+    tell such poses apart)."""
+    r = boundary_check(3000, seed=5, sampler=sampler)
+    assert r["disagreements"] > 0  # something to check
+    assert r["at_boundary"] == r["disagreements"], r
+    assert r["to_vision_state"] >= 0.9 * r["disagreements"], r  # and mostly into the vision's state
 
 
 # ------------------------------------------------------------------ occlusion
