@@ -67,6 +67,8 @@ _RAMP_PAD = 64
 _SHIFT = 8                     # fixed-point bits of the OpenCV drawing calls (1/256 px)
 _ONE = 1 << _SHIFT
 _DISC_VERTICES = 32
+_DISC_RADIUS_STEPS = 64       # the disc polygon is tabulated for radii in 1/64 px steps ...
+_DISC_MAX_RADIUS = 32         # ... up to this radius (px)
 
 
 def _gradient(rows: int, width: int, c0, c1) -> np.ndarray:
@@ -108,6 +110,12 @@ class Camera:
         self._disc_unit = unit * math.sqrt(math.pi / (0.5 * n * math.sin(2 * math.pi / n)))
         self._disc_fixed = self._disc_unit * _ONE
         self._disc_origin = (0.5 - self.half_w, 0.5 - self.half_h)  # as (cx, cy) below, without u, v
+        # the disc's vertices about its centre, pulled in by OpenCV's half-pixel
+        # inflation, in fixed point, for radii in steps of 1/_DISC_RADIUS_STEPS px
+        radii = np.arange(_DISC_MAX_RADIUS * _DISC_RADIUS_STEPS + 1) / _DISC_RADIUS_STEPS
+        self._disc_table = np.rint(self._disc_fixed[None] * np.maximum(radii - 0.5, 0.0)[:, None, None]
+                                   ).astype(np.int32)
+        self._disc_pts = np.zeros((_DISC_VERTICES, 2), np.int32)
         self._quad = np.zeros((4, 2), np.int32)
         fp, cam = self.fp, self.cam
         self._offset, self._near, self._r = cam.forward_offset, cam.near, fp.ball_radius
@@ -248,10 +256,13 @@ class Camera:
         u, v, rad = ball
         if abs(u) - rad > self.half_w + 1 or v - rad > self.half_h + 1:
             return
-        # vertices pulled in by OpenCV's half-pixel inflation, in fixed point (+0.5: rounding)
         ox, oy = self._disc_origin
-        centre = ((u - ox) * _ONE + 0.5, (v - oy) * _ONE + 0.5)
-        pts = (self._disc_fixed * (rad - 0.5)).__iadd__(centre).astype(np.int32)
+        centre = (round((u - ox) * _ONE), round((v - oy) * _ONE))
+        k = round(rad * _DISC_RADIUS_STEPS)
+        if k < len(self._disc_table):
+            pts = np.add(self._disc_table[k], centre, out=self._disc_pts, casting="unsafe")
+        else:  # nearer than any ball in front of the bumper
+            pts = np.rint(self._disc_fixed * (rad - 0.5) + centre).astype(np.int32)
         cv2.fillConvexPoly(img, pts, BALL_RED, cv2.LINE_8, _SHIFT)
 
 
