@@ -87,6 +87,8 @@ class Camera:
         cam = self.cam
         if cam.tilt_deg != 0.0:
             raise ValueError("the camera is level (paper 6.1); tilt_deg must be 0")
+        if cam.height_px % 2:
+            raise ValueError("height_px must be even: the horizon is the line between the two middle rows")
         self.width, self.height = int(cam.width), int(cam.height_px)
         self.f = cam.focal_px
         self.k = cam.tan_half_fov
@@ -95,7 +97,7 @@ class Camera:
         self.horizon_row = self.height // 2
         top_rows = self.horizon_row
         self.background = np.concatenate([
-            _gradient(top_rows, self.width, WALL, WALL),
+            np.full((top_rows, self.width, 3), WALL, np.uint8),
             _gradient(self.height - top_rows, self.width, FLOOR_FAR, FLOOR_NEAR),
         ])
         # colour of a wall pixel a share alpha of which the panel covers, alpha = (i - pad) / steps

@@ -42,7 +42,7 @@ import numpy as np
 
 from .camera import GOAL_BLUE, WALL, Camera
 from .mapper import GeometricMapper, classify, project_features
-from .noise import store_features
+from .noise import NoiseModel, store_features
 from .params import Params
 
 # Colour ranges on the HSV hue (OpenCV units, 0..179), one per region of the image:
@@ -113,8 +113,6 @@ class VisionMapper:
         self._sum_weights = np.stack([np.ones(self.width), self._cols])  # sum t, sum j t
         self.noise = None
         if noise not in (None, "none") or delay_frames:
-            from .noise import NoiseModel
-
             self.noise = NoiseModel(self.n, noise, delay_frames, rng, self.cam)
 
     # ------------------------------------------------------------ measuring

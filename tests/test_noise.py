@@ -130,10 +130,20 @@ def test_vision_mapper_takes_noise_and_delay():
     wrapped.reset(world, np.arange(4))
     assert wrapped.map(world).shape == (4,) and wrapped.name == "vision"
     env = gym.make("LemSoccer-v0", mapper="vision", noise="paper", delay_frames=2)
-    obs, info = env.reset(seed=0)
-    for _ in range(5):
-        obs, _, _, _, info = env.step(env.action_space.sample())
-    assert 0 <= obs < S.N_STATES
+
+    def trajectory(seed):
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        out = [obs]
+        for _ in range(8):
+            obs, _, term, trunc, _ = env.step(env.action_space.sample())
+            out.append(obs)
+            if term or trunc:
+                env.reset()
+        return out
+
+    assert trajectory(3) == trajectory(3)  # the noise draws from the env's generator
+    assert all(0 <= s < S.N_STATES for s in trajectory(4))
 
 
 def test_paper_preset_lands_near_table_1():
