@@ -138,15 +138,15 @@ class VisionMapper:
         side_cut = x == 0 or x + w == W
         bottom_cut = y + h == H
         if not (side_cut or bottom_cut):  # whole (module docstring)
-            mo = cv2.moments(m[y:y + h, x:x + w], True)
-            area = mo["m00"]
-            u = x + mo["m10"] / area + 0.5 - self.half_w
-            v = y + mo["m01"] / area + 0.5
-            d = math.sqrt(area / math.pi) + self.ball_floor_ratio * v
+            mo = cv2.moments(m[y:y + h, x:x + w])  # of the 0/255 mask: faster than binaryImage
+            m00 = mo["m00"]
+            u = x + mo["m10"] / m00 + 0.5 - self.half_w
+            v = y + mo["m01"] / m00 + 0.5
+            d = math.sqrt(m00 / (255.0 * math.pi)) + self.ball_floor_ratio * v
             return True, u / self.half_w, d, v, x, x + w
         if side_cut and not bottom_cut:
             # the floor relation: better than a circle through the short arc left in view
-            mo = cv2.moments(m[y:y + h, x:x + w], True)
+            mo = cv2.moments(m[y:y + h, x:x + w])
             v = y + mo["m01"] / mo["m00"] + 0.5
             rad = self.ball_floor_ratio * v
             u = (x + w - rad if x == 0 else x + rad) - self.half_w
