@@ -86,7 +86,8 @@ def fig6_task(seed, n_min, n_max, max_steps, alpha, gamma, p_move, after_last, b
     ``run_fig6`` (``SeedSequence(base_seed, spawn_key=(n, method, seed))``), so sweep
     seeds 0..6 are exactly the 7 runs behind the single command's default medians.
     Besides steps and censoring per k, per-seed fits over the uncensored k: the growth
-    base of an exponential fit and the R^2 of the linear and exponential fits."""
+    base of an exponential fit, the exponent of a power law (diagnostic, not in the
+    paper) and the R^2 of each."""
     from . import gridworld as gw
 
     if not 2 <= n_min <= n_max:
@@ -104,10 +105,12 @@ def fig6_task(seed, n_min, n_max, max_steps, alpha, gamma, p_move, after_last, b
             if not r["censored"]:
                 ks.append(k)
                 ys.append(r["steps"])
-        lin, ex = gw.fit_linear(ks, ys), gw.fit_exponential(ks, ys)
+        lin, ex, pw = gw.fit_linear(ks, ys), gw.fit_exponential(ks, ys), gw.fit_power(ks, ys)
         out[f"{method}_exp_base"] = ex["base"] if ex else math.nan
         out[f"{method}_exp_r2"] = ex["r2"] if ex else math.nan
         out[f"{method}_lin_r2"] = lin["r2"] if lin else math.nan
+        out[f"{method}_power_exponent"] = pw["exponent"] if pw else math.nan
+        out[f"{method}_power_r2"] = pw["r2"] if pw else math.nan
     return out
 
 
