@@ -51,7 +51,8 @@ def test_missed_ball_edge_makes_the_ball_smaller():
 
 def test_missed_goal_edge_shortens_one_side():
     feat = focused_features()
-    out = NoiseModel(len(feat["goal_seen"]), NoiseParams(goal_edge_miss=1.0), rng=np.random.default_rng(2)).perturb(feat)
+    model = NoiseModel(len(feat["goal_seen"]), NoiseParams(goal_edge_miss=1.0), rng=np.random.default_rng(2))
+    out = model.perturb(feat)
     seen = feat["goal_seen"]
     assert (out["goal_h"][seen] <= feat["goal_h"][seen] + 1e-9).all()
     changed = np.abs(out["goal_o"] - feat["goal_o"])[seen]

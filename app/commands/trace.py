@@ -42,5 +42,6 @@ def run(args) -> int:
     if rows:
         n = len(rows)
         correct = sum(r["errors"] == 0 for r in rows)
-        print(f"time steps mapped completely correctly: {correct}/{n} ({100.0 * correct / n:.0f}%; the paper saw about 60% in a shooting run, 6.2)")
+        print(f"time steps mapped completely correctly: {correct}/{n} ({100.0 * correct / n:.0f}%; "
+              f"the paper saw about 60% in a shooting run, 6.2)")
     return 0
