@@ -4,8 +4,9 @@ Both engines call ``core.sweep.run_task`` on each task in a worker and hand its 
 ``on_result(task, row)`` in the calling process, in the order tasks finish; the caller
 does all the writing. ``run_task`` turns a task's exception into an error row, so one
 crash never stops the others. A worker process that dies outright (killed, out of
-memory) fails only the tasks it had in hand: the local engine starts a fresh pool for
-the rest, Ray retries the task once and then reports it.
+memory) breaks the local pool: the tasks in flight then run once more in a fresh pool
+and are reported as failed if the pool breaks under them again; Ray retries the
+task once and then reports it.
 
 ``local``: ``ProcessPoolExecutor`` with the spawn start method (no fork of a parent that
 may hold threads or a pymunk space), ``workers`` processes, each task in one process;
@@ -62,6 +63,7 @@ def run_local(tasks: list[Task], on_result, workers: int) -> None:
     if workers < 1:
         raise ValueError("workers must be at least 1")
     queue = deque(tasks)
+    retried: set[str] = set()
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
     os.environ.update(_ONE_THREAD)  # inherited by the spawned workers
     try:
@@ -83,6 +85,10 @@ def run_local(tasks: list[Task], on_result, workers: int) -> None:
                             row = fut.result()
                         except BrokenProcessPool as exc:
                             broken = True
+                            if task.task_id not in retried:  # which task killed it is unknown: retry each once
+                                retried.add(task.task_id)
+                                queue.appendleft(task)
+                                continue
                             row = _died_row(task, exc)
                         on_result(task, row)
                     if broken and not running:

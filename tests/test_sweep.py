@@ -212,3 +212,25 @@ def test_killed_sweep_reruns_only_the_missing_tasks(tmp_path):
     assert sorted(r["task_id"] for r in rows) == sorted(all_ids)  # every task exactly once
     ran_now = {r["task_id"] for r in rows[len(before):]}
     assert ran_now == all_ids - before
+
+
+def test_a_killed_pool_worker_costs_no_task(tmp_path):
+    import multiprocessing as mp
+    import threading
+
+    out, grid, seeds = str(tmp_path), {"n_max": ["8"]}, list(range(8))
+    done = {}
+    thread = threading.Thread(target=lambda: done.setdefault(
+        "rep", sw.run_sweep("fig6", seeds, grid, out=out, workers=2, plots=False)))
+    thread.start()
+    path = sw.tasks_csv(out, "fig6")
+    deadline = time.time() + 60
+    while time.time() < deadline and not (os.path.exists(path) and sw.TaskStore(path).done()):
+        time.sleep(0.02)
+    workers = [p for p in mp.active_children() if p.is_alive()]
+    assert workers, "no pool worker to kill"
+    os.kill(workers[0].pid, signal.SIGKILL)
+    thread.join(timeout=120)
+    rep = done["rep"]
+    assert not rep.failed and rep.ran == len(seeds)  # the tasks in flight ran again in a fresh pool
+    assert len(sw.TaskStore(path).done()) == len(seeds)
