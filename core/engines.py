@@ -13,9 +13,9 @@ may hold threads or a pymunk space), ``workers`` processes, each task in one pro
 BLAS and OpenMP are held to one thread per worker so workers do not fight over cores.
 
 ``ray``: ``import ray`` happens only here. With ``address`` it connects to that
-cluster (``"auto"``, ``"ray://host:10001"`` or ``host:6379``); without one it reuses a
-Ray already started in this process, or starts a local one with ``num_cpus=workers``
-and shuts it down afterwards. Each task asks for one CPU.
+cluster (``"auto"``, ``"ray://host:10001"`` or ``host:6379``); without one it starts
+a local Ray with ``num_cpus=workers`` and shuts it down afterwards. A Ray already
+started in this process is used as it is and left running. Each task asks for one CPU.
 """
 from __future__ import annotations
 
@@ -112,10 +112,12 @@ def run_ray(tasks: list[Task], on_result, workers: int | None = None, address: s
     import logging
 
     started = False
-    if address:
-        ray.init(address=address, logging_level=logging.WARNING, ignore_reinit_error=True)
+    if ray.is_initialized():
+        pass  # the caller's Ray (a test, a notebook): use it and leave it running
+    elif address:
+        ray.init(address=address, logging_level=logging.WARNING)
         started = True
-    elif not ray.is_initialized():
+    else:
         ray.init(num_cpus=workers or default_workers(), include_dashboard=False, logging_level=logging.WARNING)
         started = True
     try:

@@ -1,26 +1,26 @@
 """Sweeps: one experiment over seeds x a parameter grid, each point one independent task.
 
-A *task* is ``(experiment, seed, params)``. Its result is a flat dict of numbers
-computed by the experiment's adapter in ``core.sweep_experiments`` -- a few lines that
-call the same core function as the single command (``lemsoccer gridworld``,
-``run_figure`` ...) with a generator built from the seed, so the seed alone fixes the
-result whichever engine or worker runs it.
+A *task* is ``(experiment, seed, params)``. Its result is a flat dict of numbers from
+the experiment's adapter: a few lines, registered with ``@experiment``, that call the
+same core function as the single command (``gridworld.search_time``, the runs of
+``run_figure``, ``experiments_eval.table2`` ...) with generators built from the seed,
+so the seed alone fixes the result whichever engine or worker runs it.
 
-The pieces, top to bottom:
+Top to bottom:
 
+* the experiments: ``EXPERIMENTS`` (name -> adapter, defaults, plot kind);
 * ``Task`` and ``tasks_for``: the cartesian grid of parameter values times the seeds;
-  a task's id is a hash of its experiment, seed and *resolved* parameters (adapter
-  defaults filled in), so the same task always has the same id.
+  a task's id hashes its experiment, seed and *resolved* parameters (adapter defaults
+  filled in), so the same task always has the same id;
 * ``run_task``: runs one task in whatever process it lands in and never raises: a
-  crash becomes a row with ``status=error`` and the error text.
-* ``TaskStore``: the sweep's CSV, one row per finished task, appended and fsynced row by
-  row, so a sweep killed at any moment keeps every row it finished; a torn last line is
-  dropped on reopening. Rerunning the sweep skips the tasks whose row says ``ok``
-  (failed ones run again).
-* ``aggregate``: mean, t-based 95% confidence interval, standard deviation and median
-  of every result over the seeds of each parameter point.
-* ``run_sweep``: ties them to an engine of ``core.engines``; the CI-band plots are in
-  ``core.sweep_plots``.
+  crash becomes a row with ``status=error`` and the error text;
+* ``TaskStore``: the sweep's CSV, one row per finished task, appended and fsynced row
+  by row, so a sweep killed at any moment keeps every row it finished; a torn last
+  line is dropped on reopening. Rerunning skips the tasks whose row says ``ok``;
+* ``aggregate``: mean, Student-t 95% confidence interval, std and median of every
+  result over the seeds of each parameter point;
+* ``run_sweep``: ties them to an engine of ``core.engines``;
+* ``plot_sweep``: the experiment's plot with CI bands (matplotlib, Agg).
 """
 from __future__ import annotations
 
@@ -37,8 +37,8 @@ import subprocess
 import time
 import traceback
 from dataclasses import dataclass, field
-from typing import Callable
 from datetime import datetime, timezone
+from typing import Callable
 
 import numpy as np
 
@@ -58,7 +58,7 @@ class Experiment:
     "Every parameter the adapter takes, with its default: a sweep's grid overrides some."
     help: str
     plot: str = "bars"
-    "How the CI-band plot looks: fig6 (steps vs k), curves (sum max Q vs steps) or bars."
+    "CI-band plot: fig6 (steps vs k), curves (sum max Q vs steps), success (bars), gamma (vs gamma), bars."
 
 
 EXPERIMENTS: dict[str, Experiment] = {}
