@@ -60,9 +60,9 @@ class DashboardGui:
         self.status = gui.add_markdown("starting ...")
         tabs = gui.add_tab_group()
         with tabs.add_tab("Robot", viser.Icon.CAMERA):
-            self.camera = gui.add_image(views.placeholder_image(params), label="robot camera")
             self.state_label = gui.add_text("state", initial_value="", disabled=True)
-            self.q_bars = gui.add_image(views.q_bars(np.zeros(9), -1), label="Q(s, .)  orange: chosen")
+            self.q_bars = gui.add_image(views.q_bars(np.zeros(9), -1), label="Q(s, .)  orange: chosen, white: best")
+            self.camera = gui.add_image(views.placeholder_image(params), label="robot camera")
         with tabs.add_tab("Q-table", viser.Icon.GRID_DOTS):
             self.heatmap_choice = gui.add_dropdown("show", HEATMAP_CHOICES, initial_value="max")
             self.heatmap = gui.add_image(views.q_heatmap(np.zeros((S.N_STATES, 9))), label="Q heatmap")

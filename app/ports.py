@@ -14,7 +14,9 @@ def _family(host: str) -> int:
 
 def bind_socket(host: str, port: int, what: str = "port") -> socket.socket:
     """A listening TCP socket on host:port (port 0: a free one), or PortInUse."""
-    sock = socket.socket(_family(host), socket.SOCK_STREAM)
+    # proto IPPROTO_TCP, not 0: asyncio sets TCP_NODELAY only on sockets that say they are
+    # TCP, and without it a response's header and body segments wait for a delayed ACK (40 ms)
+    sock = socket.socket(_family(host), socket.SOCK_STREAM, socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         sock.bind((host, port))

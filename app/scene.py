@@ -53,8 +53,9 @@ class FieldScene:
         fp, cam = p.field, p.camera
         scene = server.scene
         scene.set_up_direction("+z")
-        server.initial_camera.position = (0.0, -3.6, 3.2)
-        server.initial_camera.look_at = (0.0, 0.2, 0.0)
+        # from behind the own goal line, shifted so the field clears the GUI panel on the right
+        server.initial_camera.position = (0.8, -2.7, 2.3)
+        server.initial_camera.look_at = (0.8, 0.3, 0.0)
         scene.add_box("/field/floor", color=FLOOR_GREEN, dimensions=(fp.field_size + 0.6, fp.field_size + 0.6, 0.01),
                       position=(0.0, 0.0, -0.006))
         scene.add_line_segments("/field/lines", field_lines(fp.half), LINE_WHITE, thickness=0.025)

@@ -52,6 +52,7 @@ def transplant(old: Trainer, new: Trainer) -> None:
     """Carry what ``old`` learned into ``new`` (same experiment, other field count)."""
     new.q[:] = old.q
     new.curriculum.load_state_dict(old.curriculum.state_dict())
+    new.curriculum.last = old.curriculum.last
     for name in ("primitives", "updates", "attempts", "goals", "outs", "timeouts", "recent_n", "wall_s",
                  "_next_check"):
         setattr(new, name, getattr(old, name))

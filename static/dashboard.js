@@ -169,7 +169,7 @@ function drawCurve(data) {
   const c = $("curve");
   const ctx = c.getContext("2d");
   const W = c.width, H = c.height;
-  const L = 48, R = 10, T = 10, B = 28;
+  const L = 48, R = 26, T = 10, B = 28;
   ctx.clearRect(0, 0, W, H);
   ctx.fillStyle = "#111418";
   ctx.fillRect(0, 0, W, H);
@@ -201,12 +201,12 @@ function drawCurve(data) {
   // LEM shifts: dashed verticals (the paper's arrows)
   ctx.strokeStyle = "#d62728";
   ctx.setLineDash([4, 4]);
-  for (const s of data.shifts) {
+  data.shifts.forEach((s, i) => {
     const x = px(s.step / 1e6);
     ctx.beginPath(); ctx.moveTo(x, T); ctx.lineTo(x, H - B); ctx.stroke();
     ctx.fillStyle = "#ef6b6b";
-    ctx.fillText(`S${s.to_stage}`, x + 3, T + 10);
-  }
+    ctx.fillText(`to S${s.to_stage}`, x + 3, T + 10 + 13 * i);  // stacked: shifts can come close together
+  });
   ctx.setLineDash([]);
   // the curve
   ctx.strokeStyle = "#4ea3ff";

@@ -68,6 +68,8 @@ def run(args) -> int:
     server = Server(config)
     try:
         server.run(sockets=[api_socket])
+    except KeyboardInterrupt:
+        pass  # uvicorn shut down gracefully, then re-raised the Ctrl-C it had caught
     finally:
         api_socket.close()
     if not server.started:

@@ -1,0 +1,158 @@
+"""End to end in a real browser: the real ``lemsoccer serve`` on free ports, the dashboard
+in headless Chromium (Debian's, software WebGL). It shows the 3-D scene (a canvas in
+the viser iframe) and the camera image; pause and step move the tick by exactly one; a
+setting changes through the form; the Q-table downloads and loads with numpy; a
+screenshot mid-training goes to docs/dashboard.png; Ctrl-C stops everything cleanly."""
+from __future__ import annotations
+
+import importlib.util
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+CHROMIUM = Path("/usr/bin/chromium")
+ROOT = Path(__file__).resolve().parents[1]
+SCREENSHOT = ROOT / "docs" / "dashboard.png"
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium "
+                                                     "(apt-get install chromium)"),
+    pytest.mark.skipif(importlib.util.find_spec("playwright") is None,
+                       reason="needs the playwright Python package (pip install playwright; "
+                              "no browser download: the test uses /usr/bin/chromium)"),
+]
+
+BROWSER_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking",
+                "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+@pytest.fixture(scope="module")
+def serve():
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", "0", "--viser-port", "0",
+                             "--fields", "1024"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    lines: list[str] = []
+    url = None
+    deadline = time.time() + 60
+    for line in proc.stdout:
+        lines.append(line)
+        m = re.search(r"dashboard (http://\S+/)", line)
+        if m:
+            url = m.group(1)
+            break
+        if time.time() > deadline:
+            break
+    if url is None:
+        proc.kill()
+        pytest.fail("serve did not start:\n" + "".join(lines))
+    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    reader.start()
+    yield url, proc, lines
+    if proc.poll() is None:
+        proc.kill()
+
+
+def api(url: str, path: str, method: str = "GET", **kw):
+    import httpx
+
+    r = httpx.request(method, url + path.lstrip("/"), timeout=30, **kw)
+    r.raise_for_status()
+    return r
+
+
+def test_dashboard_end_to_end(serve, tmp_path):
+    from playwright.sync_api import expect, sync_playwright
+
+    from core import states as S
+    from core.qlearning import load_qtable_bytes
+
+    url, proc, lines = serve
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=BROWSER_ARGS)
+        page = browser.new_page(viewport={"width": 1600, "height": 1000}, accept_downloads=True)
+        page.goto(url)
+        expect(page.locator("#connection")).to_have_text("live", timeout=30_000)
+
+        # the 3-D scene: viser's canvas inside the iframe, and its GUI text
+        scene = page.frame_locator("#viser")
+        scene.locator("canvas").first.wait_for(state="attached", timeout=60_000)
+        expect(scene.get_by_text("steps/s").first).to_be_visible(timeout=60_000)
+        # the camera image has loaded
+        page.wait_for_function("document.getElementById('camera').naturalWidth >= 80", timeout=30_000)
+
+        # pause, then one step: the tick moves by exactly one
+        page.click("#btn-pause")
+        expect(page.locator("#s-run")).to_have_text("paused", timeout=10_000)
+        tick = api(url, "api/status").json()["tick"]
+        expect(page.locator("#s-tick")).to_have_text(f"{tick:,}", timeout=10_000)
+        page.select_option("#step-unit", "primitive")
+        page.click("#btn-step")
+        expect(page.locator("#s-tick")).to_have_text(f"{tick + 1:,}", timeout=10_000)
+        assert api(url, "api/status").json()["tick"] == tick + 1
+
+        # change a setting through the form
+        page.fill("#settings-form input[name=alpha]", "0.1")
+        page.click("#btn-apply")
+        expect(page.locator("#message")).to_contain_text("settings applied", timeout=10_000)
+        assert api(url, "api/settings").json()["alpha"] == pytest.approx(0.1)
+        # and a refused one: nothing changes
+        page.fill("#settings-form input[name=gamma]", "1.5")
+        page.click("#btn-apply")
+        expect(page.locator("#message")).to_contain_text("refused", timeout=10_000)
+        assert api(url, "api/settings").json()["gamma"] == pytest.approx(0.8)
+
+        # download the Q-table and load it with numpy
+        with page.expect_download() as download:
+            page.click("#dl-npz")
+        path = tmp_path / "qtable.npz"
+        download.value.save_as(path)
+        with np.load(path, allow_pickle=False) as z:
+            assert z["q"].shape == (319, 9)
+        load_qtable_bytes(path.read_bytes())
+
+        # mid-training screenshot: go on learning in watch mode (what was learned is kept),
+        # chosen through the form, at a moment when the robot sees ball and goal
+        page.click("#btn-resume")
+        expect(page.locator("#s-run")).to_have_text("running", timeout=10_000)
+        deadline = time.time() + 45
+        while api(url, "api/status").json()["learner"]["stage"] < 2 and time.time() < deadline:
+            time.sleep(0.5)  # a learning curve with a LEM shift on it
+        page.fill("#settings-form input[name=gamma]", "0.8")
+        page.select_option("#settings-form select[name=mode]", "watch")
+        page.click("#btn-apply")
+        expect(page.locator("#s-mode")).to_have_text("watch", timeout=10_000)
+        close = scene.locator("button.mantine-Notification-closeButton")
+        if close.count():
+            close.first.click()  # the "software WebGL" notice would cover the field
+        deadline = time.time() + 90
+        while time.time() < deadline:
+            state = api(url, "api/status").json()["field0"]["state"]
+            if S.ball_visible(state) and S.goal_visible(state):
+                paused = api(url, "api/control/pause", "POST").json()
+                if S.ball_visible(paused["field0"]["state"]) and S.goal_visible(paused["field0"]["state"]):
+                    break
+                api(url, "api/control/resume", "POST")
+            time.sleep(0.05)
+        version = api(url, "api/status").json()["version"]
+        page.wait_for_function(f"document.getElementById('camera').src.includes('v={version}')", timeout=10_000)
+        time.sleep(0.5)  # the viser frame of the same snapshot
+        page.click("#btn-resume")  # and take the picture at once, before the robot has turned away
+        expect(page.locator("#s-run")).to_have_text("running", timeout=10_000)
+        SCREENSHOT.parent.mkdir(exist_ok=True)
+        page.screenshot(path=str(SCREENSHOT))
+        expect(scene.get_by_text("running").first).to_be_visible(timeout=10_000)
+        browser.close()
+
+    # Ctrl-C: all three stop, exit code 0
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(30) == 0, "".join(lines)
+    time.sleep(0.2)
+    assert any("stopped" in line for line in lines), "".join(lines)
