@@ -47,6 +47,7 @@ from .starts import sample_anywhere, sample_in_states
 from .world import GOAL, NONE, OUT, World
 
 START_KINDS = ("seen", "lem", "anywhere")
+TAIL = 6  # state steps kept per attempt for final_loops
 TIMEOUT = 3  # outcome code of a truncated attempt, beside world.GOAL (1) and world.OUT (2)
 Z95 = 1.959963984540054
 _CANDIDATES = 8192  # fixed batch of start candidates: a seed's starts are a fixed sequence
@@ -98,6 +99,8 @@ class EvalResult:
     seconds: float = 0.0
     settings: dict = field(default_factory=dict)
     trails: dict = field(default_factory=dict)  # episode -> {"robot": (T,2), "ball": (T,2), "theta": (T,)}
+    tail_state: np.ndarray | None = None   # (episodes, TAIL): states the last state steps began in, oldest first
+    tail_action: np.ndarray | None = None  # their actions (a servo's: its first primitive, rounded); -1 unused
 
     @property
     def episodes(self) -> int:
@@ -116,6 +119,31 @@ class EvalResult:
             "mean_time_steps": float(self.primitives[goal].mean()) if k else float("nan"),
             "seconds": round(self.seconds, 3), **self.settings,
         }
+
+
+def _nearest_actions(left, right) -> np.ndarray:
+    """Action index of wheel commands, each rounded to F (+1), S (0) or B (-1)."""
+    li = 1 - np.clip(np.rint(left), -1, 1).astype(np.int64)   # F (+1) -> 0, S -> 1, B (-1) -> 2
+    ri = 1 - np.clip(np.rint(right), -1, 1).astype(np.int64)
+    return 3 * li + ri
+
+
+def final_loops(result: EvalResult, top: int = 10) -> dict:
+    """What the timed-out attempts were doing at the end: the set of (state, action) pairs
+    of their last TAIL state steps (a limit cycle shows as few pairs), most common first,
+    and how many of them had the ball lost in that stretch. ``loops``: [(pairs, count)]."""
+    from collections import Counter
+
+    from . import states as S
+
+    t = np.flatnonzero(result.outcome == TIMEOUT)
+    loops = Counter()
+    lost = 0
+    for i in t:
+        pairs = tuple(sorted({(int(s), int(a)) for s, a in zip(result.tail_state[i], result.tail_action[i]) if s >= 0}))
+        loops[pairs] += 1
+        lost += any(S.decode(s)[0] >= 9 for s, _ in pairs)
+    return {"timeouts": len(t), "ball_lost": lost, "loops": loops.most_common(top)}
 
 
 def _mapper_options(noise: str, delay_frames: int, seed: int) -> dict:
@@ -153,6 +181,8 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
     outcome = np.zeros(n, dtype=np.int8)
     left = np.zeros(n)
     right = np.zeros(n)
+    tail_state = np.full((n, TAIL), -1, dtype=np.int64)  # the last TAIL state steps: state, action
+    tail_action = np.full((n, TAIL), -1, dtype=np.int64)
     record = [int(r) for r in record]
     trails = {r: {"robot": [world.robot_xy[r].copy()], "ball": [world.ball_xy[r].copy()],
                   "theta": [float(world.robot_theta[r])]} for r in record}
@@ -167,6 +197,9 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
             left[begin], right[begin] = LEFT_COMMAND[a], RIGHT_COMMAND[a]
         step_state[begin] = state[begin]
         step_prims[begin] = 0
+        slot = actions[begin] % TAIL
+        tail_state[begin, slot] = state[begin]
+        tail_action[begin, slot] = _nearest_actions(left[begin], right[begin])
         actions[begin] += 1
         new_step[begin] = False
 
@@ -196,7 +229,10 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
         if not active.any():
             break
     outcome[active] = TIMEOUT  # only if cap == 0
+    order = (actions[:, None] + np.arange(TAIL)[None, :]) % TAIL  # oldest first
     return {"outcome": outcome, "actions": actions, "primitives": prims, "start_state": start_state,
+            "tail_state": np.take_along_axis(tail_state, order, 1),
+            "tail_action": np.take_along_axis(tail_action, order, 1),
             "trails": {r: {k: np.asarray(v) for k, v in t.items()} for r, t in trails.items()}}
 
 
@@ -220,7 +256,8 @@ def evaluate(controller, episodes: int = 1000, seed: int = 0, starts: str = "see
                          seed + b0, max_primitives, rec)
         parts.append(part)
         trails.update({r + b0: t for r, t in part["trails"].items()})
-    cat = {k: np.concatenate([p[k] for p in parts]) for k in ("outcome", "actions", "primitives", "start_state")}
+    cat = {k: np.concatenate([p[k] for p in parts])
+           for k in ("outcome", "actions", "primitives", "start_state", "tail_state", "tail_action")}
     settings = {"seed": seed, "starts": starts, "mapper": mapper, "noise": noise, "delay_frames": delay_frames}
     return EvalResult(controller=getattr(controller, "name", str(controller)), seconds=time.perf_counter() - t0,
                       settings=settings, trails=trails, **cat)

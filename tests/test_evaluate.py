@@ -227,3 +227,17 @@ def test_delay_changes_what_the_policy_sees():
     a = evaluate(c, episodes=40, seed=0, delay_frames=0, max_primitives=300)
     b = evaluate(c, episodes=40, seed=0, delay_frames=2, max_primitives=300)
     assert not (np.array_equal(a.outcome, b.outcome) and np.array_equal(a.primitives, b.primitives))
+
+
+def test_final_loops_name_the_cycle_of_a_timed_out_attempt():
+    from core.evaluate import TAIL, final_loops
+
+    res = evaluate(make_controller("fuzzy"), episodes=60, seed=0, max_primitives=300)
+    f = final_loops(res, top=3)
+    assert f["timeouts"] == int((res.outcome == TIMEOUT).sum()) > 0
+    assert 0 <= f["ball_lost"] <= f["timeouts"]
+    pairs, count = f["loops"][0]
+    assert count >= 1 and 1 <= len(pairs) <= TAIL
+    from core.controllers import fuzzy_action
+
+    assert all(a == fuzzy_action([s])[0] for s, a in pairs)  # the recorded actions are the rules'

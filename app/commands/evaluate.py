@@ -24,6 +24,8 @@ def register(sub) -> None:
                    help="servo: clip each wheel (default) or scale both wheels together (core/controllers.py)")
     p.add_argument("--servo-gain-time", type=float, default=None,
                    help="servo: time unit of k_theta and k_l in s (default 0.033: per video frame)")
+    p.add_argument("--loops", type=int, default=0, metavar="N",
+                   help="also show the N most common (state, action) sets of the timed-out attempts' last steps")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on the last line")
     p.set_defaults(func=run)
 
@@ -62,4 +64,26 @@ def run(args) -> int:
     print(f"  mean steps to the goal: {s['mean_steps']:.1f} actions (state steps), "
           f"{s['mean_time_steps']:.1f} primitives of 33 ms")
     print(f"  {s['seconds']:.1f} s")
+    if args.loops:
+        _print_loops(res, args.loops, getattr(controller, "q", None))
     return 0
+
+
+def _print_loops(res, top: int, q=None) -> None:
+    import numpy as np
+
+    from core import states as S
+    from core.actions import ACTION_LABELS
+    from core.evaluate import TAIL, final_loops
+
+    f = final_loops(res, top)
+    print(f"timeouts: {f['timeouts']}; with the ball lost during their last {TAIL} state steps: {f['ball_lost']}")
+    for pairs, count in f["loops"]:
+        parts = []
+        for s, a in pairs:
+            text = f"{S.label(s)} {ACTION_LABELS[a]}"
+            if q is not None:
+                best2 = np.sort(q[s])[-2:]
+                text += f" (Q {best2[1]:.3f}, next {best2[0]:.3f})"
+            parts.append(text)
+        print(f"  {count:>4}  " + "  |  ".join(parts))
