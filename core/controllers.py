@@ -105,10 +105,9 @@ def wheels_of_action(actions) -> tuple[np.ndarray, np.ndarray]:
 
 def action_of_wheels(left, right) -> np.ndarray:
     """Nearest action to continuous wheel commands (each rounded to F/S/B)."""
-    motor = {1: 0, 0: 1, -1: 2}
-    li = np.vectorize(motor.get)(np.clip(np.rint(left), -1, 1).astype(int))
-    ri = np.vectorize(motor.get)(np.clip(np.rint(right), -1, 1).astype(int))
-    return (3 * li + ri).astype(np.int64)
+    li = 1 - np.clip(np.rint(left), -1, 1).astype(np.int64)  # F (+1) -> 0, S -> 1, B (-1) -> 2
+    ri = 1 - np.clip(np.rint(right), -1, 1).astype(np.int64)
+    return 3 * li + ri
 
 
 class Controller:

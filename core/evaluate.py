@@ -121,13 +121,6 @@ class EvalResult:
         }
 
 
-def _nearest_actions(left, right) -> np.ndarray:
-    """Action index of wheel commands, each rounded to F (+1), S (0) or B (-1)."""
-    li = 1 - np.clip(np.rint(left), -1, 1).astype(np.int64)   # F (+1) -> 0, S -> 1, B (-1) -> 2
-    ri = 1 - np.clip(np.rint(right), -1, 1).astype(np.int64)
-    return 3 * li + ri
-
-
 def final_loops(result: EvalResult, top: int = 10) -> dict:
     """What the timed-out attempts were doing at the end: the set of (state, action) pairs
     of their last TAIL state steps (a limit cycle shows as few pairs), most common first,
@@ -158,6 +151,7 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
     """Run one attempt from each start, all side by side. Returns per-attempt arrays and
     the trails of the attempts listed in ``record`` (indices into this batch)."""
     from .actions import LEFT_COMMAND, RIGHT_COMMAND
+    from .controllers import action_of_wheels
 
     params = params or Params()
     n = len(theta)
@@ -199,7 +193,7 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
         step_prims[begin] = 0
         slot = actions[begin] % TAIL
         tail_state[begin, slot] = state[begin]
-        tail_action[begin, slot] = _nearest_actions(left[begin], right[begin])
+        tail_action[begin, slot] = action_of_wheels(left[begin], right[begin])
         actions[begin] += 1
         new_step[begin] = False
 
