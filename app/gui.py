@@ -18,6 +18,7 @@ notification to the client who asked. Nothing here reads the trainer directly.
 """
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -36,11 +37,18 @@ HEATMAP_CHOICES = ("max", *ACTION_LABELS)
 CURVE_POINTS = 600  # at most this many points per chart (the shift records always kept)
 
 
-def curve_rows(rows: list[dict], limit: int = CURVE_POINTS) -> list[dict]:
-    if len(rows) <= limit:
+def curve_rows(rows: list[dict], limit: int = CURVE_POINTS, shifts=()) -> list[dict]:
+    """About ``limit`` evenly spaced records, plus the records of the LEM shifts (found by
+    their step: the records are in step order), without touching the others."""
+    n = len(rows)
+    if n <= limit:
         return rows
-    keep = set(np.linspace(0, len(rows) - 1, limit).astype(int).tolist())
-    return [r for i, r in enumerate(rows) if i in keep or r.get("shifted")]
+    keep = set(np.linspace(0, n - 1, limit).astype(int).tolist())
+    for sh in shifts:
+        i = bisect.bisect_left(rows, sh["step"], key=lambda r: r["step"])
+        if i < n:
+            keep.add(i)
+    return [rows[i] for i in sorted(keep)]
 
 
 def _nan(x):
@@ -185,7 +193,7 @@ class DashboardGui:
 
     def update_curves(self, snap) -> None:
         lr = snap.learner
-        rows = curve_rows(snap.metric_rows())
+        rows = curve_rows(snap.metric_rows(), CURVE_POINTS, lr["shifts"])
         shifts = ", ".join(f"{s['step'] / 1e6:.2f} M" for s in lr["shifts"]) or "none yet"
         succ = snap.success_recent
         self.stage.content = (

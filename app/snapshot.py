@@ -9,6 +9,7 @@ appends to it, or replaces it with a thinned copy).
 """
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -80,6 +81,11 @@ class Snapshot:
             },
             "settings": self.settings, "message": self.message, "time": self.wall_time,
         }
+
+    @cached_property
+    def status_json(self) -> bytes:
+        """``status`` encoded once, for the status endpoint and the event stream."""
+        return json.dumps(self.status, separators=(",", ":")).encode()
 
     def metric_rows(self) -> list[dict]:
         return self.metrics[: self.metrics_n]

@@ -18,6 +18,7 @@ Prints machine-readable lines:
     bench_serve serve fields=F steps_per_s=X requests=N viser_messages=M sse_events=E
     bench_serve ratio fields=F vs_workers1=R1 vs_default=R2
     bench_serve latency endpoint=E n=N p50_ms=A p95_ms=B max_ms=C
+    bench_serve machine cpus=C load1=L   (before and after: other work on the machine skews both)
 
 ``LEMSOCCER_SWITCH_INTERVAL_S`` in the environment sets serve's sys.setswitchinterval.
 """
@@ -165,6 +166,7 @@ def main() -> None:
     head: dict[int, list[float]] = {w: [] for w in workers}
     served: list[float] = []
     lat: dict[str, list[float]] = {e: [] for e in ENDPOINTS}
+    print(f"bench_serve machine cpus={os.cpu_count()} load1={os.getloadavg()[0]:.2f}", flush=True)
     for _ in range(args.rounds):
         for w in workers:
             v = headless(args.fields, w, args.steps)
@@ -182,6 +184,7 @@ def main() -> None:
     print(f"bench_serve ratio fields={args.fields} serve_steps_per_s={serve_mean:.0f} "
           + " ".join(f"vs_workers{w}={ratios[w]:.3f}" for w in workers)
           + f" vs_default={ratios[default]:.3f}", flush=True)
+    print(f"bench_serve machine cpus={os.cpu_count()} load1={os.getloadavg()[0]:.2f}", flush=True)
     everything = [x for xs in lat.values() for x in xs]
     for name, xs in [*lat.items(), ("all", everything)]:
         print(f"bench_serve latency endpoint={name.split('?')[0]} n={len(xs)} p50_ms={pct(xs, 50):.1f} "

@@ -6,6 +6,7 @@ import io
 from typing import Literal
 
 from fastapi import APIRouter, Depends, Query, Response
+from fastapi.responses import JSONResponse
 
 from ...commands.train import METRIC_COLUMNS
 from ...gui import curve_rows
@@ -16,17 +17,18 @@ router = APIRouter(prefix="/api", tags=["metrics"])
 
 
 @router.get("/metrics")
-async def metrics(format: Literal["json", "csv"] = "json",
+def metrics(format: Literal["json", "csv"] = "json",
                   max_points: int | None = Query(None, ge=2, le=100_000,
                                                  description="thin to about this many records (shifts kept)"),
                   worker=Depends(get_worker)):
     """Columns: step, updates, stage, sum_max_q (over S1+S2+S3, paper Fig 8),
     sum_max_q_stage, delta_q (Eqn 5), delta_q_all, epsilon (Eqn 8), shifted, attempts,
-    success_recent."""
+    success_recent. A plain ``def``: FastAPI runs it in its thread pool, so a long
+    history never holds up the event loop."""
     snap = worker.snapshot
     rows = snap.metric_rows()
     if max_points is not None:
-        rows = curve_rows(rows, max_points)
+        rows = curve_rows(rows, max_points, snap.learner["shifts"])
     if format == "csv":
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=METRIC_COLUMNS, extrasaction="ignore")
@@ -35,5 +37,5 @@ async def metrics(format: Literal["json", "csv"] = "json",
         return Response(buf.getvalue(), media_type="text/csv",
                         headers={"Content-Disposition": 'attachment; filename="metrics.csv"'})
     clean = [{k: (finite(r[k]) if isinstance(r.get(k), float) else r.get(k)) for k in METRIC_COLUMNS} for r in rows]
-    return {"columns": METRIC_COLUMNS, "count": len(clean), "total": snap.metrics_n,
-            "shifts": snap.learner["shifts"], "stages": snap.learner["stages"], "metrics": clean}
+    return JSONResponse({"columns": METRIC_COLUMNS, "count": len(clean), "total": snap.metrics_n,
+                         "shifts": snap.learner["shifts"], "stages": snap.learner["stages"], "metrics": clean})

@@ -1,17 +1,18 @@
 """Status and configuration: what the dashboard polls and where the viser scene lives."""
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends, Request, Response
 
 from ..dependencies import get_services, get_worker
 
 router = APIRouter(prefix="/api", tags=["status"])
 
 
-@router.get("/status")
-async def status(worker=Depends(get_worker)) -> dict:
-    """Run state, counters, LEM stage, and field 0: state label, action, Q(s, .), poses."""
-    return worker.snapshot.status
+@router.get("/status", response_class=Response, responses={200: {"content": {"application/json": {}}}})
+async def status(worker=Depends(get_worker)) -> Response:
+    """Run state, counters, LEM stage, and field 0: state label, action, Q(s, .), poses
+    (encoded once per snapshot)."""
+    return Response(worker.snapshot.status_json, media_type="application/json")
 
 
 @router.get("/config")

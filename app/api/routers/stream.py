@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import asyncio
-import json
 
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import StreamingResponse
@@ -28,7 +27,7 @@ async def stream(request: Request, interval: float = Query(0.25, ge=0.02, le=10.
             if snap.version != last:
                 last, quiet = snap.version, 0.0
                 sent += 1
-                yield f"id: {snap.version}\nevent: status\ndata: {json.dumps(snap.status)}\n\n"
+                yield f"id: {snap.version}\nevent: status\ndata: {snap.status_json.decode()}\n\n"
                 if limit is not None and sent >= limit:
                     return
             elif quiet >= 15.0:
