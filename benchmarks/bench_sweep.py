@@ -7,7 +7,7 @@ start-up, CSV writes with fsync, aggregation; no plot) of the Fig 6 grid world,
 temporary folder, so nothing is skipped. Rounds interleave the worker counts and the
 best of each is kept, so a burst of other load on the machine hurts neither more.
 
-    python benchmarks/bench_sweep.py                # 24 tasks per worker count
+    python benchmarks/bench_sweep.py                # 40 tasks per worker count, 2 rounds
     python benchmarks/bench_sweep.py --tasks 48 --engine ray
 """
 from __future__ import annotations
@@ -32,7 +32,7 @@ def measure(workers: int, tasks: int, engine: str, n_max: int) -> float:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--tasks", type=int, default=24, help="tasks (seeds) per measurement (default 24)")
+    p.add_argument("--tasks", type=int, default=40, help="tasks (seeds) per measurement (default 40)")
     p.add_argument("--workers", default="1,2", help="comma-separated worker counts (default 1,2)")
     p.add_argument("--engine", choices=("local", "ray"), default="local")
     p.add_argument("--n-max", type=int, default=8, help="largest grid of each task (default 8)")

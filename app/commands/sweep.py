@@ -90,8 +90,10 @@ def _grid(args) -> dict:
 
 
 _HIDDEN = ("/curve_", "/ci95_lo", "/ci95_hi", "/episodes", "/paper_", "_censored_k")
-# the paper counts steps of 33 ms (core/controllers.py), our mean_time_steps
-_PAPER = {"/success": ("/paper_success", "/paper_success_a"), "/mean_time_steps": ("/paper_steps",)}
+# the paper's figure beside ours; it counts steps of 33 ms (core/controllers.py), our mean_time_steps.
+# delay: the paper's sentence has two readings, A and B (core/experiments_eval.py)
+_PAPER = {"/success": (("/paper_success", ""), ("/paper_success_a", " (A)"), ("/paper_success_b", " (B)")),
+          "/mean_time_steps": (("/paper_steps", ""),)}
 
 
 def _table(report, swept: list[str]) -> list[str]:
@@ -110,13 +112,12 @@ def _table(report, swept: list[str]) -> list[str]:
             lines.append(f"-- {point} ({rec['seeds']} seeds)")
         ci = f"[{rec['ci95_low']:.4g}, {rec['ci95_high']:.4g}]" if rec["n"] > 1 else "[-]"
         paper = ""
-        for suffix, paper_suffixes in _PAPER.items():
+        for suffix, refs in _PAPER.items():
             if metric.endswith(suffix):
-                for ps in paper_suffixes:
-                    ref = by_key.get((rec["config"], metric[: -len(suffix)] + ps))
+                for ref_suffix, tag in refs:
+                    ref = by_key.get((rec["config"], metric[: -len(suffix)] + ref_suffix))
                     if ref and math.isfinite(ref["mean"]):
-                        paper = f"  paper {ref['mean']:.4g}"
-                        break
+                        paper += f"  paper{tag} {ref['mean']:.4g}"
         lines.append(f"  {metric:<28} {rec['mean']:>12.4g}  95% CI {ci:<26} n={rec['n']}{paper}")
     return lines
 
