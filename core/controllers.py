@@ -52,7 +52,7 @@ goal can have).
 Fuzzy rules (paper 7a, the 20-line program) on the 9 actions, index 3*left+right:
 ``forward`` = FF; ``right-backward`` = BS (left wheel back, right stopped: the robot
 backs away to its right while its nose swings left, towards a goal seen on the
-left, so it gets behind the ball's line to the goal; Table 1 rows 19-23 take BS in
+left, so it gets behind the ball's line to the goal; Table 1 rows 19-20, 22-23 take BS in
 exactly that situation); ``left-backward`` = SB (the mirror image, Table 1 row 16);
 ``left-turn`` = BF and ``right-turn`` = FB (turn in place). "ball-size-is-large" is
 the Near ball sub-state; the goal's position and lost side are the goal sub-state.
