@@ -7,11 +7,13 @@ Tabs:
   it), the current state label, Q(s, .) as bars with the action in flight marked;
 * **Q-table**: max_a Q as 11 ball x 29 goal sub-states, the current LEM set outlined;
   a selector shows one action's Q instead;
-* **Curriculum**: the stage, Delta Q against epsilon (Eqns 5, 8), the learning curve
-  (sum of max Q over S_1 + S_2 + S_3, paper Fig 8) with the stage as a step line
-  (it jumps at the shifts), and the success rate over recent attempts;
 * **Controls**: start/pause/resume/step/reset, the settings form, Q-table download
-  and upload.
+  and upload;
+
+and below them, always shown, **Curriculum (LEM)**: the stage, Delta Q against epsilon
+(Eqns 5, 8), the learning curve (sum of max Q over S_1 + S_2 + S_3, paper Fig 8) with
+the stage as a step line (it jumps at the shifts), and the success rate over recent
+attempts.
 
 GUI callbacks only queue commands to the worker; a refusal comes back as a
 notification to the client who asked. Nothing here reads the trainer directly.
@@ -51,10 +53,6 @@ def curve_rows(rows: list[dict], limit: int = CURVE_POINTS, shifts=()) -> list[d
     return [rows[i] for i in sorted(keep)]
 
 
-def _nan(x):
-    return float("nan") if x is None else float(x)
-
-
 class DashboardGui:
     def __init__(self, server: viser.ViserServer, worker, params):
         self.server = server
@@ -75,7 +73,11 @@ class DashboardGui:
             self.heatmap_choice = gui.add_dropdown("show", HEATMAP_CHOICES, initial_value="max")
             self.heatmap = gui.add_image(views.q_heatmap(np.zeros((S.N_STATES, 9))), label="Q heatmap")
             self.heatmap_choice.on_update(self._on_heatmap_choice)
-        with tabs.add_tab("Curriculum", viser.Icon.CHART_LINE):
+        with tabs.add_tab("Controls", viser.Icon.ADJUSTMENTS):
+            self._add_controls(gui)
+        # the curriculum below the tabs, always shown: a uPlot chart fed while hidden in an
+        # inactive tab fell far behind in the browser once shown
+        with gui.add_folder("Curriculum (LEM)"):
             self.stage = gui.add_markdown("")
             empty = (np.zeros(1), np.zeros(1))
             self.curve = gui.add_uplot(
@@ -92,8 +94,6 @@ class DashboardGui:
                         {"label": "epsilon (Eqn 8)", "stroke": "#2ca02c", "width": 2}),
                 scales={"x": {"time": False, "auto": True}},
                 title="Delta Q vs epsilon", aspect=1.6)
-        with tabs.add_tab("Controls", viser.Icon.ADJUSTMENTS):
-            self._add_controls(gui)
 
     # ------------------------------------------------------------- controls
     def _add_controls(self, gui) -> None:
@@ -207,8 +207,11 @@ class DashboardGui:
         x = np.array([r["step"] for r in rows], float) / 1e6
         self.curve.data = (x, np.array([r["sum_max_q"] for r in rows], float),
                            np.array([r["stage"] for r in rows], float))
-        self.dq.data = (x, np.array([_nan(r.get("delta_q")) for r in rows]),
-                        np.array([_nan(r.get("epsilon")) for r in rows]))
+        checked = [r for r in rows if r.get("delta_q") is not None and math.isfinite(r["delta_q"])]
+        if checked:  # the first check of a stage has no Delta Q yet; uPlot draws nothing given NaN
+            self.dq.data = (np.array([r["step"] for r in checked], float) / 1e6,
+                            np.array([r["delta_q"] for r in checked], float),
+                            np.array([r["epsilon"] for r in checked], float))
         stages = max(lr["stages"], 1)
         if stages != self._stages:
             self._stages = stages

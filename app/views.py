@@ -149,10 +149,19 @@ def q_heatmap(q: np.ndarray, action: int | None = None, lem_mask=None, current: 
         x, y = MARGIN_LEFT + g * CELL, MARGIN_TOP + b * CELL
         return (x, y), (x + CELL - 1, y + CELL - 1)
 
-    if lem_mask is not None:
-        for s in np.flatnonzero(lem_mask):
-            p0, p1 = cell_box(s)
-            cv2.rectangle(img, p0, p1, (255, 255, 255), 1)
+    if lem_mask is not None:  # the outline of the set: cell edges between a member and a non-member
+        inside = np.pad(np.asarray(lem_mask, bool).reshape(S.N_BALL, S.N_GOAL), 1)
+        for b, g in zip(*np.nonzero(inside[1:-1, 1:-1])):
+            x0, y0 = MARGIN_LEFT + g * CELL, MARGIN_TOP + b * CELL
+            x1, y1 = x0 + CELL - 1, y0 + CELL - 1
+            if not inside[b, g + 1]:
+                cv2.line(img, (x0, y0), (x1, y0), (255, 255, 255), 1)
+            if not inside[b + 2, g + 1]:
+                cv2.line(img, (x0, y1), (x1, y1), (255, 255, 255), 1)
+            if not inside[b + 1, g]:
+                cv2.line(img, (x0, y0), (x0, y1), (255, 255, 255), 1)
+            if not inside[b + 1, g + 2]:
+                cv2.line(img, (x1, y0), (x1, y1), (255, 255, 255), 1)
     if current is not None:
         p0, p1 = cell_box(current)
         cv2.rectangle(img, (p0[0] - 1, p0[1] - 1), (p1[0] + 1, p1[1] + 1), (255, 0, 255), 2)
