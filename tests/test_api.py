@@ -229,3 +229,21 @@ def test_status_answers_fast_while_training(client):
         time.sleep(0.01)
     assert status(client)["run_state"] == "running"
     assert sorted(lat)[int(0.95 * len(lat))] < 0.1  # the benchmark measures the real server (p95 < 50 ms)
+
+
+@pytest.mark.parametrize("flag", ["--port", "--viser-port"])
+def test_serve_refuses_a_busy_port(flag):
+    import socket
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        busy = str(s.getsockname()[1])
+        other = "--viser-port" if flag == "--port" else "--port"
+        res = subprocess.run([sys.executable, "-m", "app.cli", "serve", flag, busy, other, "0", "--paused"],
+                             cwd=Path(__file__).resolve().parents[1], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    assert f"127.0.0.1:{busy} is not available" in res.stderr and flag in res.stderr
