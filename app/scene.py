@@ -13,6 +13,7 @@ import numpy as np
 import viser
 import viser.transforms as tf
 
+from core import states as S
 from core.params import Params
 
 FLOOR_GREEN = (46, 120, 52)
@@ -88,8 +89,6 @@ class FieldScene:
         if image is not None:
             self.frustum.image = image
         self.trail.points, self.trail.colors = trail_segments(snapshot.trail)
-        from core import states as S
-
         self.label.text = S.LABELS[snapshot.state]
 
 

@@ -43,11 +43,16 @@ def lemsoccer(*args: str) -> list[str]:
     return [sys.executable, "-m", "app.cli", *args]
 
 
-def headless(fields: int, workers: int, steps: int) -> float:
+def headless(fields: int, workers: int, steps: int) -> float | None:
+    """steps/s of one headless run (None, with its error shown, if it fails)."""
     with tempfile.TemporaryDirectory() as out:
         res = subprocess.run(lemsoccer("train", "--fields", str(fields), "--workers", str(workers), "--steps",
                                        str(steps), "--quiet", "--json", "--out", out),
-                             capture_output=True, text=True, check=True)
+                             capture_output=True, text=True)
+    if res.returncode != 0:
+        print(f"bench_serve headless workers={workers} failed: {res.stderr.strip().splitlines()[-1:]}",
+              file=sys.stderr, flush=True)
+        return None
     return float(json.loads(res.stdout.strip().splitlines()[-1])["steps_per_s"])
 
 
@@ -170,6 +175,8 @@ def main() -> None:
     for _ in range(args.rounds):
         for w in workers:
             v = headless(args.fields, w, args.steps)
+            if v is None:
+                continue
             head[w].append(v)
             print(f"bench_serve headless workers={w} fields={args.fields} steps_per_s={v:.0f}", flush=True)
         r = serve_round(args.fields, args.seconds, args.rate, args.warmup)
@@ -179,11 +186,10 @@ def main() -> None:
         print(f"bench_serve serve fields={args.fields} steps_per_s={r['steps_per_s']:.0f} requests={r['requests']} "
               f"viser_messages={r['viser_messages']} sse_events={r['sse_events']}", flush=True)
     serve_mean = statistics.mean(served)
-    ratios = {w: serve_mean / statistics.mean(v) for w, v in head.items()}
-    default = 2 if 2 in ratios else workers[-1]
+    ratios = {w: serve_mean / statistics.mean(v) for w, v in head.items() if v}
     print(f"bench_serve ratio fields={args.fields} serve_steps_per_s={serve_mean:.0f} "
-          + " ".join(f"vs_workers{w}={ratios[w]:.3f}" for w in workers)
-          + f" vs_default={ratios[default]:.3f}", flush=True)
+          + " ".join(f"vs_workers{w}={r:.3f}" for w, r in ratios.items())
+          + (f" vs_default={ratios[2]:.3f}" if 2 in ratios else ""), flush=True)
     print(f"bench_serve machine cpus={os.cpu_count()} load1={os.getloadavg()[0]:.2f}", flush=True)
     everything = [x for xs in lat.values() for x in xs]
     for name, xs in [*lat.items(), ("all", everything)]:
