@@ -62,7 +62,7 @@ def test_status_fields(client):
     assert len(f0["q"]) == 9 and f0["action_label"] is not None
     assert s["learner"]["stage"] == 1 and s["learner"]["stages"] == 3
     cfg = client.get("/api/config").json()
-    assert cfg["viser_port"] is None and cfg["viser_url"] is None
+    assert cfg["viser_port"] is None and cfg["viser_url"] is None and cfg["snapshot_hz"] == 20.0
 
 
 def test_step_units_and_run_states(client):

@@ -7,6 +7,7 @@ import asyncio
 from fastapi import HTTPException, Request
 
 from ..services import Services
+from ..settings import ServeSettings
 from ..worker import Conflict, Refused, TrainingWorker
 
 COMMAND_TIMEOUT_S = 120.0  # one attempt on 4096 fields is the slowest command
@@ -14,6 +15,11 @@ COMMAND_TIMEOUT_S = 120.0  # one attempt on 4096 fields is the slowest command
 
 def get_services(request: Request) -> Services:
     return request.app.state.services
+
+
+def get_serve_settings(request: Request) -> ServeSettings:
+    """The server's settings (pydantic; from the command line and ``LEMSOCCER_*`` variables)."""
+    return request.app.state.services.settings
 
 
 def get_worker(request: Request) -> TrainingWorker:

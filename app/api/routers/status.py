@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request, Response
 
-from ..dependencies import get_services, get_worker
+from ..dependencies import get_serve_settings, get_services, get_worker
 
 router = APIRouter(prefix="/api", tags=["status"])
 
@@ -16,15 +16,15 @@ async def status(worker=Depends(get_worker)) -> Response:
 
 
 @router.get("/config")
-async def config(request: Request, services=Depends(get_services)) -> dict:
+async def config(request: Request, services=Depends(get_services), settings=Depends(get_serve_settings)) -> dict:
     """Ports and URLs: ``viser_url`` is the 3-D scene for the dashboard's iframe (the page
     builds it from its own host name and ``viser_port``, which also works behind Docker)."""
     port = services.viser_port
-    host = request.url.hostname or services.settings.host
+    host = request.url.hostname or settings.host
     return {
         "viser_port": port,
         "viser_url": None if port is None else f"http://{host}:{port}/",
         "api_port": services.api_port,
-        "snapshot_hz": services.settings.snapshot_hz,
-        "watch_hz": services.settings.watch_hz,
+        "snapshot_hz": settings.snapshot_hz,
+        "watch_hz": settings.watch_hz,
     }
