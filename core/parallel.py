@@ -7,6 +7,9 @@ workers simulate ``chunk`` primitives, and the learner then applies their transi
 step by step, in worker order, exactly as a single process applies one batch per step
 (Eqn 3 with averaged cell errors, the LEM check every dt). A stage shift takes effect
 at the next chunk. Same seed and same number of workers give the same Q-table.
+
+Checkpoints (core/checkpoint.py) fall on chunk boundaries: ``get_state`` returns a
+worker's plain simulation state, ``set_state`` rebuilds its simulation from one.
 """
 from __future__ import annotations
 
@@ -14,8 +17,14 @@ import multiprocessing as mp
 
 import numpy as np
 
+from .checkpoint import set_sim_state, sim_state
 from .fieldsim import FieldSim
 from .lem import state_sets
+
+
+def worker_sizes(fields: int, workers: int) -> list[int]:
+    """Fields per worker: as even as possible, the first ones one more."""
+    return [fields // workers + (1 if i < fields % workers else 0) for i in range(workers)]
 
 
 def _worker(conn, n_fields, seed_seq, params, mapper, noise, delay_frames, curriculum):
@@ -34,6 +43,16 @@ def _worker(conn, n_fields, seed_seq, params, mapper, noise, delay_frames, curri
         if msg[0] == "stop":
             conn.close()
             return
+        if msg[0] == "get_state":
+            conn.send(sim_state(sim))
+            continue
+        if msg[0] == "set_state":
+            try:
+                set_sim_state(sim, msg[1], msg[2])
+                conn.send(("ok", ""))
+            except Exception as exc:  # checked in the learner already: report, do not die
+                conn.send(("error", f"{type(exc).__name__}: {exc}"))
+            continue
         _, k, stage, q, eps = msg
         counts = np.zeros(k, dtype=np.int64)
         code_counts = np.zeros(k, dtype=np.int64)
@@ -54,7 +73,7 @@ def _worker(conn, n_fields, seed_seq, params, mapper, noise, delay_frames, curri
 class WorkerPool:
     def __init__(self, config, params):
         w = config.workers
-        sizes = [config.fields // w + (1 if i < config.fields % w else 0) for i in range(w)]
+        sizes = worker_sizes(config.fields, w)
         seeds = np.random.SeedSequence(config.seed).spawn(w)
         ctx = mp.get_context("spawn")
         self.conns, self.procs = [], []
@@ -72,6 +91,19 @@ class WorkerPool:
             c.send(("run", k, stage, q, eps))
         return [c.recv() for c in self.conns]
 
+    def get_states(self):
+        for c in self.conns:
+            c.send(("get_state",))
+        return [c.recv() for c in self.conns]
+
+    def set_states(self, states):
+        for c, (arrays, meta) in zip(self.conns, states):
+            c.send(("set_state", arrays, meta))
+        replies = [c.recv() for c in self.conns]
+        bad = [f"worker {j}: {why}" for j, (status, why) in enumerate(replies) if status != "ok"]
+        if bad:
+            raise ValueError("; ".join(bad))
+
     def close(self):
         for c in self.conns:
             try:
@@ -85,15 +117,41 @@ class WorkerPool:
                 p.terminate()
 
 
-def run_parallel(trainer, target: int, chunk: int, progress=None, progress_every: float = 0.5) -> None:
+def pool_of(trainer) -> WorkerPool:
+    """The trainer's running workers (started if need be, given a loaded state if one waits)."""
+    if trainer._pool_of_workers is None:
+        trainer._pool_of_workers = WorkerPool(trainer.config, trainer.params)
+    if trainer._pending_worker_states is not None:
+        states, trainer._pending_worker_states = trainer._pending_worker_states, None
+        trainer._pool_of_workers.set_states(states)
+    return trainer._pool_of_workers
+
+
+def worker_states(trainer) -> list:
+    """[(arrays, meta)] of every worker's simulation."""
+    if trainer._pool_of_workers is None and trainer._pending_worker_states is not None:
+        return [({k: v.copy() for k, v in a.items()}, dict(m)) for a, m in trainer._pending_worker_states]
+    return pool_of(trainer).get_states()
+
+
+def set_worker_states(trainer, states) -> None:
+    """Rebuild every worker's simulation from ``states`` now, or when the workers start."""
+    if trainer._pool_of_workers is None:
+        trainer._pending_worker_states = states
+    else:
+        trainer._pool_of_workers.set_states(states)
+
+
+def run_parallel(trainer, target: int, chunk: int, progress=None, progress_every: float = 0.5,
+                 on_checkpoint=None) -> None:
     """Train ``trainer`` (config.workers > 1) until ``target`` primitive steps."""
     import time
 
     c = trainer.config
-    pool = trainer._pool_of_workers or WorkerPool(c, trainer.params)
-    trainer._pool_of_workers = pool
+    pool = pool_of(trainer)
     last = time.perf_counter()
     while trainer.primitives < target:
+        trainer.maybe_checkpoint(on_checkpoint)
         eps = c.explore_epsilon
         q = trainer.q if eps < 1.0 else None
         results = pool.run_chunk(chunk, trainer.curriculum.stage, q, eps)

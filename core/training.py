@@ -54,6 +54,8 @@ class TrainConfig:
     "With workers > 1: primitives each worker simulates between two exchanges with the learner."
     metrics_cap: int = 20000
     "At most this many metric records are kept in memory (older ones are thinned)."
+    checkpoint_every: int = 0
+    "Checkpoint every this many primitive steps (0: never); part of the run, as each one rebuilds the world."
 
     def validate(self) -> "TrainConfig":
         if self.curriculum not in CURRICULA:
@@ -78,6 +80,8 @@ class TrainConfig:
             raise ValueError("workers must be in 1..64 and at most fields")
         if self.chunk < 1:
             raise ValueError("chunk must be at least 1")
+        if self.checkpoint_every < 0:
+            raise ValueError("checkpoint_every must be non-negative (0: no checkpoints)")
         if not 0.0 <= self.explore_epsilon <= 1.0:
             raise ValueError("explore_epsilon must be in [0, 1]")
         if self.stop_after is not None and self.curriculum == "none":
@@ -122,6 +126,9 @@ class Trainer:
         self.metrics: list[dict] = []
         self._next_check = c.dt
         self.wall_s = 0.0
+        self._run_t0 = None  # perf_counter at the start of the run() in progress
+        self._next_checkpoint = 0 if c.checkpoint_every else None
+        self._pending_worker_states = None  # with workers > 1: loaded, sent when the workers start
         self.last_end = None
         if self.sim is not None:
             self.sim.start_attempts(np.arange(c.fields), self.curriculum.stage, self.curriculum.start_mask, self.q,
@@ -192,29 +199,74 @@ class Trainer:
             # keep the shifts, thin the rest to every other record
             self.metrics = [m for i, m in enumerate(self.metrics) if m.get("shifted") or i % 2 == 0]
 
-    def run(self, steps: int | None = None, progress=None, progress_every: float = 0.5) -> dict:
-        """Train until ``steps`` primitive steps (default: the config's budget) have been taken."""
+    def run(self, steps: int | None = None, progress=None, progress_every: float = 0.5, on_checkpoint=None) -> dict:
+        """Train until ``steps`` primitive steps (default: the config's budget) have been taken.
+        With ``config.checkpoint_every``, ``on_checkpoint(step, members)`` receives every
+        checkpoint (e.g. a ``core.checkpoint_files.CheckpointWriter``)."""
         target = self.config.steps if steps is None else self.primitives + int(steps)
-        t0 = time.perf_counter()
-        last = t0
-        if self.config.workers > 1:
-            from .parallel import run_parallel
+        self._run_t0 = last = time.perf_counter()
+        try:
+            if self.config.workers > 1:
+                from .parallel import run_parallel
 
-            try:
-                run_parallel(self, target, self.config.chunk, progress, progress_every)
-            finally:
-                self.close()
-        while self.primitives < target:
-            self.step()
-            if progress is not None:
-                now = time.perf_counter()
-                if now - last >= progress_every:
-                    last = now
-                    progress(self)
-        self.wall_s += time.perf_counter() - t0
+                try:
+                    run_parallel(self, target, self.config.chunk, progress, progress_every, on_checkpoint)
+                    # keep the workers' simulations: state_dict() and the next run() continue from them
+                    self._pending_worker_states = self._pool_of_workers.get_states()
+                finally:
+                    self.close()
+            while self.primitives < target:
+                self.maybe_checkpoint(on_checkpoint)
+                self.step()
+                if progress is not None:
+                    now = time.perf_counter()
+                    if now - last >= progress_every:
+                        last = now
+                        progress(self)
+        finally:
+            self.wall_s += time.perf_counter() - self._run_t0
+            self._run_t0 = None
         if progress is not None:
             progress(self)
         return self.summary()
+
+    # ------------------------------------------------------------ checkpoints
+    def maybe_checkpoint(self, on_checkpoint=None) -> bool:
+        """Checkpoint if one is due: at step 0 and then at the first step at or after every
+        multiple of ``config.checkpoint_every``. run() calls this before every step (every
+        chunk with workers > 1)."""
+        if self._next_checkpoint is None or self.primitives < self._next_checkpoint:
+            return False
+        self.checkpoint(on_checkpoint)
+        return True
+
+    def checkpoint(self, on_checkpoint=None) -> None:
+        """Take the plain state, hand it to ``on_checkpoint(step, members)``, and rebuild the
+        simulation from it, exactly as a resumed run does (core/checkpoint.py: pymunk's cached
+        contacts would otherwise make the two differ)."""
+        from .checkpoint import pack, unpack
+
+        k = self.config.checkpoint_every
+        if k:
+            self._next_checkpoint = (self.primitives // k + 1) * k
+        members = pack(*self.state_dict())
+        if on_checkpoint is not None:
+            on_checkpoint(self.primitives, members)
+        wall, t0 = self.wall_s, self._run_t0
+        self.load_state_dict(*unpack(members))
+        self.wall_s, self._run_t0 = wall, t0
+
+    def state_dict(self) -> tuple[dict, dict]:
+        """(numpy arrays, JSON-able dict): everything a run continues from (core/checkpoint.py)."""
+        from .checkpoint import trainer_state
+
+        return trainer_state(self)
+
+    def load_state_dict(self, arrays: dict, meta: dict) -> None:
+        """Continue from a state of ``state_dict()``; checked whole before anything changes."""
+        from .checkpoint import load_trainer_state
+
+        load_trainer_state(self, arrays, meta)
 
     def close(self) -> None:
         """Stop worker processes, if any (run() does this when it returns)."""
