@@ -1,4 +1,10 @@
-"""`lemsoccer train`: the headless main job (paper 6.1), LEM on goal size by default."""
+"""`lemsoccer train`: the headless main job (paper 6.1), LEM on goal size by default.
+
+With ``--checkpoint-every N`` (default 1,000,000 steps) the run leaves checkpoints in
+OUT/checkpoints/ (core/checkpoint.py, core/checkpoint_files.py); ``--resume OUT``
+continues from the newest whole one and ends with the same Q-table as an
+uninterrupted run.
+"""
 from __future__ import annotations
 
 import csv
@@ -28,29 +34,83 @@ def register(sub) -> None:
                    help="probability of a random action (1.0: random behaviour, the paper's LEM)")
     p.add_argument("--workers", type=int, default=2,
                    help="processes simulating fields (default 2, one per core here; same seed and workers, same Q-table)")
-    p.add_argument("--out", default="runs/train", help="folder for qtable.npz, qtable.csv, metrics.csv, config.json")
+    p.add_argument("--checkpoint-every", type=int, default=1_000_000,
+                   help="checkpoint interval in primitive steps, into OUT/checkpoints/ (default 1,000,000; 0: none)."
+                        " Part of the run: each checkpoint rebuilds the simulation")
+    p.add_argument("--resume", metavar="DIR", default=None,
+                   help="continue the run in DIR (its --out folder, or its checkpoints/ folder) from the newest whole"
+                        " checkpoint; settings come from the checkpoint (a flag that differs is refused, except"
+                        " --steps, a new budget)")
+    p.add_argument("--out", default=None, help="folder for qtable.npz, qtable.csv, metrics.csv, config.json and"
+                                               " checkpoints/ (default: the --resume DIR, else runs/train)")
+    p.add_argument("--progress-every", type=float, default=0.5, help="seconds between progress updates")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, flag_defaults={k: p.get_default(k) for k in CONFIG_FLAGS})
+
+
+# the TrainConfig fields set by flags of the same name
+CONFIG_FLAGS = ("curriculum", "steps", "seed", "fields", "mapper", "noise", "delay_frames", "alpha", "gamma", "dt",
+                "stop_after", "explore_epsilon", "workers", "checkpoint_every")
 
 
 def config_from_args(args):
     from core.training import TrainConfig
 
-    return TrainConfig(curriculum=args.curriculum, steps=args.steps, seed=args.seed, fields=args.fields,
-                       mapper=args.mapper, noise=args.noise, delay_frames=args.delay_frames, alpha=args.alpha,
-                       gamma=args.gamma, dt=args.dt, stop_after=args.stop_after,
-                       explore_epsilon=args.explore_epsilon, workers=args.workers).validate()
+    return TrainConfig(**{k: getattr(args, k) for k in CONFIG_FLAGS}).validate()
 
 
-def progress_bar(total: int, stream=sys.stderr):
+def resume_from_args(args):
+    """(trainer, checkpoint folder) continuing ``args.resume``; refuses flags that differ from its config."""
+    from core.checkpoint import config_of
+    from core.checkpoint_files import find_checkpoint, resume_trainer, set_aside
+
+    folder = checkpoint_folder(args.resume)
+    _, meta, _, _ = find_checkpoint(folder)  # raises with the reasons if none is usable
+    saved = config_of(meta).to_dict()
+    given = {k: getattr(args, k) for k in CONFIG_FLAGS if getattr(args, k) != args.flag_defaults[k]}
+    differ = [k for k, v in given.items() if k != "steps" and v != saved[k]]
+    if differ:
+        raise ValueError("--resume takes its settings from the checkpoint; these flags differ from it: " + ", ".join(
+            f"--{k.replace('_', '-')} {given[k]} (checkpoint: {saved[k]})" for k in differ))
+    trainer, path, refused = resume_trainer(folder, steps=given.get("steps"))
+    for bad, why in refused:
+        print(f"lemsoccer train: skipped {bad}: {why}", file=sys.stderr)
+    set_aside(refused)  # renamed to .refused, so that the next checkpoints do not sort behind them
+    print(f"lemsoccer train: resuming from {path} at step {trainer.primitives:,}", file=sys.stderr)
+    return trainer, folder
+
+
+def checkpoint_folder(run_dir: str) -> str:
+    """The checkpoints of a run: DIR/checkpoints/, or DIR itself if it holds ckpt-*.npz files."""
+    from core.checkpoint_files import list_checkpoints
+
+    sub = os.path.join(run_dir, "checkpoints")
+    if not os.path.isdir(run_dir):
+        raise FileNotFoundError(f"--resume: no folder {run_dir}")
+    return run_dir if list_checkpoints(run_dir) and not os.path.isdir(sub) else sub
+
+
+def clear_checkpoints(folder: str) -> None:
+    """A new run in a folder: the checkpoints of an earlier run there go (they would mix with this one's)."""
+    from core.checkpoint_files import list_checkpoints
+
+    old = [p for _, p in list_checkpoints(folder)] if os.path.isdir(folder) else []
+    for path in old:
+        os.unlink(path)
+    if old:
+        print(f"lemsoccer train: removed {len(old)} checkpoint(s) of an earlier run from {folder}"
+              " (--resume continues a run)", file=sys.stderr)
+
+
+def progress_bar(total: int, stream=sys.stderr, start: int = 0):
     t0 = time.perf_counter()
 
     def show(trainer) -> None:
         done = trainer.primitives
         frac = min(1.0, done / total) if total else 1.0
         el = time.perf_counter() - t0
-        rate = done / el if el > 0 else 0.0
+        rate = (done - start) / el if el > 0 else 0.0
         last = trainer.curriculum.last
         bar = "#" * int(30 * frac)
         stream.write(f"\r[{bar:<30}] {100 * frac:5.1f}% {done:>11,} steps {rate / 1e3:7.0f}k/s "
@@ -94,17 +154,29 @@ def write_metrics_csv(path: str, metrics: list[dict]) -> None:
 
 
 def run(args) -> int:
+    from core.checkpoint_files import CheckpointWriter
     from core.training import Trainer
 
-    config = config_from_args(args)
-    trainer = Trainer(config)
-    progress = None if args.quiet else progress_bar(config.steps)
-    summary = trainer.run(progress=progress)
-    write_outputs(trainer, args.out)
+    resumed_from = None
+    if args.resume:
+        trainer, resumed_from = resume_from_args(args)
+    else:
+        trainer = Trainer(config_from_args(args))
+    out = args.out or args.resume or "runs/train"
+    config = trainer.config
+    writer = None
+    if config.checkpoint_every:
+        folder = os.path.join(out, "checkpoints")
+        if resumed_from is None or os.path.abspath(folder) != os.path.abspath(resumed_from):
+            clear_checkpoints(folder)
+        writer = CheckpointWriter(folder)
+    progress = None if args.quiet else progress_bar(config.steps, start=trainer.primitives)
+    summary = trainer.run(progress=progress, progress_every=args.progress_every, on_checkpoint=writer)
+    write_outputs(trainer, out)
     if not args.json:
         print(f"trained {summary['steps']:,} steps in {summary['wall_s']:.1f} s "
               f"({summary['steps_per_s']:,.0f} steps/s); stage {summary['stage']}/{summary['stages']}, "
-              f"shifts at {[s['step'] for s in summary['shifts']]}; wrote {args.out}/qtable.npz")
+              f"shifts at {[s['step'] for s in summary['shifts']]}; wrote {out}/qtable.npz")
     else:
         print(json.dumps(summary))
     return 0
