@@ -15,6 +15,7 @@ import os
 import re
 import tempfile
 import time
+import zipfile
 from dataclasses import replace
 
 import numpy as np
@@ -110,6 +111,9 @@ def read_checkpoint(path: str) -> tuple[dict[str, np.ndarray], dict]:
     if not data.startswith(b"PK\x03\x04"):
         raise ValueError("not an .npz file (an .npz is a zip archive)")
     try:
+        with zipfile.ZipFile(io.BytesIO(data)) as zf:  # members may be compressed: bound what they unpack to
+            if sum(info.file_size for info in zf.infolist()) > MAX_CHECKPOINT_BYTES:
+                raise ValueError(f"members unpack to more than {MAX_CHECKPOINT_BYTES} bytes")
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             members = {k: z[k] for k in z.files}
     except Exception as exc:  # zipfile.BadZipFile (truncated, bad CRC), pickled objects refused, EOFError ...

@@ -245,6 +245,15 @@ def test_damaged_newest_checkpoint_falls_back_to_the_previous(run_folder, tmp_pa
     assert [p for p, _ in refused] == [newest] and reason in refused[0][1], refused
 
 
+def test_a_small_file_that_unpacks_huge_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(ckf, "MAX_CHECKPOINT_BYTES", 50_000)
+    path = tmp_path / "ckpt-000000000000001.npz"
+    np.savez_compressed(path, q=np.zeros(100_000, dtype=np.uint8), state_json=np.zeros(1, dtype=np.uint8))
+    assert path.stat().st_size < 50_000
+    with pytest.raises(ValueError, match="unpack to more than"):
+        ckf.read_checkpoint(str(path))
+
+
 WRITE_FOREVER = """
 import sys
 from core import checkpoint as ck
