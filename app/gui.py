@@ -28,9 +28,10 @@ import viser
 
 from core import states as S
 from core.actions import ACTION_LABELS
-from core.qlearning import load_qtable_bytes, qtable_npz_bytes
+from core.qlearning import qtable_npz_bytes
 
 from . import views
+from .uploads import parse_qtable
 from .session import STEP_UNITS
 from .settings import MODES, POLICIES
 from .worker import Refused
@@ -124,7 +125,8 @@ class DashboardGui:
         with gui.add_folder("Q-table file"):
             download = gui.add_button("download qtable.npz", icon=viser.Icon.DOWNLOAD)
             download.on_click(self._on_download)
-            upload = gui.add_upload_button("upload qtable.npz", icon=viser.Icon.UPLOAD, mime_type=".npz")
+            upload = gui.add_upload_button("upload Q-table (.npz/.csv/.json)", icon=viser.Icon.UPLOAD,
+                                           mime_type=".npz,.csv,.json")
             upload.on_upload(self._on_upload)
 
     def _send(self, event, command: str, *args) -> None:
@@ -156,7 +158,7 @@ class DashboardGui:
     def _on_upload(self, event) -> None:
         f = event.target.value
         try:
-            q = load_qtable_bytes(f.content)
+            q = parse_qtable(f.content)
         except ValueError as exc:
             if event.client is not None:
                 event.client.add_notification("upload refused", str(exc), auto_close_seconds=6.0, color="red")
