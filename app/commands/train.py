@@ -1,9 +1,11 @@
 """`lemsoccer train`: the headless main job (paper 6.1), LEM on goal size by default.
 
-With ``--checkpoint-every N`` (default 1,000,000 steps) the run leaves checkpoints in
+With ``--checkpoint-every N`` (default 5,000,000 steps) the run leaves checkpoints in
 OUT/checkpoints/ (core/checkpoint.py, core/checkpoint_files.py); ``--resume OUT``
 continues from the newest whole one and ends with the same Q-table as an
-uninterrupted run.
+uninterrupted run. Each checkpoint rebuilds the pymunk world (about 0.3 s for 2048
+fields), so the interval should span many seconds of training: on 2 cores with 2048
+fields, 5,000,000 steps cost about 5% of the wall time, 1,000,000 about 20%.
 """
 from __future__ import annotations
 
@@ -34,8 +36,8 @@ def register(sub) -> None:
                    help="probability of a random action (1.0: random behaviour, the paper's LEM)")
     p.add_argument("--workers", type=int, default=2,
                    help="processes simulating fields (default 2, one per core here; same seed and workers, same Q-table)")
-    p.add_argument("--checkpoint-every", type=int, default=1_000_000,
-                   help="checkpoint interval in primitive steps, into OUT/checkpoints/ (default 1,000,000; 0: none)."
+    p.add_argument("--checkpoint-every", type=int, default=5_000_000,
+                   help="checkpoint interval in primitive steps, into OUT/checkpoints/ (default 5,000,000; 0: none)."
                         " Part of the run: each checkpoint rebuilds the simulation")
     p.add_argument("--resume", metavar="DIR", default=None,
                    help="continue the run in DIR (its --out folder, or its checkpoints/ folder) from the newest whole"
