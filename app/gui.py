@@ -8,7 +8,7 @@ Tabs:
 * **Q-table**: max_a Q as 11 ball x 29 goal sub-states, the current LEM set outlined;
   a selector shows one action's Q instead;
 * **Controls**: start/pause/resume/step/reset, the settings form, Q-table download
-  and upload;
+  and upload (view only, download alone, when the server is exposed: viser has no token);
 
 and below them, always shown, **Curriculum (LEM)**: the stage, Delta Q against epsilon
 (Eqns 5, 8), the learning curve (sum of max Q over S_1 + S_2 + S_3, paper Fig 8) with
@@ -55,8 +55,10 @@ def curve_rows(rows: list[dict], limit: int = CURVE_POINTS, shifts=()) -> list[d
 
 
 class DashboardGui:
-    def __init__(self, server: viser.ViserServer, worker, params):
+    def __init__(self, server: viser.ViserServer, worker, params, controls: bool = True):
         self.server = server
+        self.controls = controls
+        self.inputs: dict = {}
         self.worker = worker
         self.params = params
         self.heatmap_action: int | None = None
@@ -75,7 +77,10 @@ class DashboardGui:
             self.heatmap = gui.add_image(views.q_heatmap(np.zeros((S.N_STATES, 9))), label="Q heatmap")
             self.heatmap_choice.on_update(self._on_heatmap_choice)
         with tabs.add_tab("Controls", viser.Icon.ADJUSTMENTS):
-            self._add_controls(gui)
+            if controls:
+                self._add_controls(gui)
+            else:
+                self._add_view_only(gui)
         # the curriculum below the tabs, always shown: a uPlot chart fed while hidden in an
         # inactive tab fell far behind in the browser once shown
         with gui.add_folder("Curriculum (LEM)"):
@@ -128,6 +133,14 @@ class DashboardGui:
             upload = gui.add_upload_button("upload Q-table (.npz/.csv/.json)", icon=viser.Icon.UPLOAD,
                                            mime_type=".npz,.csv,.json")
             upload.on_upload(self._on_upload)
+
+    def _add_view_only(self, gui) -> None:
+        """Exposed mode: this panel has no token, so it only watches; the dashboard page
+        (with the token) steers."""
+        gui.add_markdown("**View only.** The controls are on the dashboard page, which asks for the "
+                         "server's token (`lemsoccer serve --viser-controls` shows them here too).")
+        download = gui.add_button("download qtable.npz", icon=viser.Icon.DOWNLOAD)
+        download.on_click(self._on_download)
 
     def _send(self, event, command: str, *args) -> None:
         fut = self.worker.submit(command, *args)

@@ -1,11 +1,22 @@
 """Ports: bind them ourselves, so a port in use is a clear error and never a silent move."""
 from __future__ import annotations
 
+import ipaddress
 import socket
 
 
 class PortInUse(OSError):
     pass
+
+
+def is_loopback(host: str) -> bool:
+    """True for addresses only this machine can reach (127.0.0.0/8, ::1, localhost)."""
+    if host.strip().lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False  # a host name: it may resolve to anything
 
 
 def _family(host: str) -> int:

@@ -13,6 +13,7 @@ import threading
 
 from core.params import Params
 
+from .limits import StreamSlots
 from .settings import ServeSettings, TrainSettings
 from .worker import TrainingWorker
 
@@ -23,7 +24,8 @@ class Services:
         self.settings = settings or ServeSettings()
         self.params = params or Params()
         self.worker = TrainingWorker(train or TrainSettings(), self.params, snapshot_hz=self.settings.snapshot_hz,
-                                     watch_hz=self.settings.watch_hz)
+                                     watch_hz=self.settings.watch_hz, step_budget_s=self.settings.step_budget_s)
+        self.streams = StreamSlots(self.settings.max_streams)
         self.viser = None
         self.api_port: int | None = None  # set by the command once the socket is bound
         self._old_switch = None
@@ -41,7 +43,8 @@ class Services:
         if self.settings.viser and self.viser is None:
             from .viewer import ViserDashboard
 
-            self.viser = ViserDashboard(self.worker, self.settings.host, self.settings.viser_port, self.params)
+            self.viser = ViserDashboard(self.worker, self.settings.host, self.settings.viser_port, self.params,
+                                        controls=self.settings.show_viser_controls)
         self.worker.start_thread()
         if self.settings.autostart and self.worker.run_state == "idle":
             self.worker.submit("start")

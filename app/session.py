@@ -15,6 +15,7 @@ the only caller of its methods. Settings fall into three kinds:
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections import deque
 
 import numpy as np
@@ -237,19 +238,24 @@ class Session:
         self.trail.append((float(xy[0]), float(xy[1])))
         return end
 
-    def step_unit(self, unit: str, limit: int = 100_000) -> int:
-        """One primitive, or until field 0's action (or attempt) has ended; returns the
-        number of time steps taken."""
+    def step_unit(self, unit: str, limit: int = 100_000, budget_s: float | None = None) -> tuple[int, bool]:
+        """One primitive, or until field 0's action (or attempt) has ended, or until
+        ``limit`` time steps or ``budget_s`` seconds have gone by (an attempt on 4096
+        fields with the vision mapper takes minutes). Returns (time steps taken, whether
+        the unit ended)."""
         if unit not in STEP_UNITS:
             raise ValueError(f"unit must be one of {', '.join(STEP_UNITS)}")
+        deadline = None if budget_s is None else time.perf_counter() + budget_s
         for n in range(1, limit + 1):
             end = self.step()
             if unit == "primitive":
-                return n
+                return n, True
             hit = np.flatnonzero(end.idx == 0)
             if len(hit) and (unit == "action" or end.attempt_over[hit[0]]):
-                return n
-        return limit
+                return n, True
+            if deadline is not None and time.perf_counter() >= deadline:
+                return n, False
+        return limit, False
 
     def replay(self) -> None:
         if self.player is None:

@@ -16,6 +16,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from core.params import LearningParams
 from core.training import TrainConfig
 
+from .ports import is_loopback
+
 MODES = ("watch", "fast")
 "watch: one field in real time (30 Hz), every primitive drawn; fast: all fields at full speed."
 POLICIES = ("learn", "greedy", "servo1", "servo2", "fuzzy", "uploaded")
@@ -95,17 +97,38 @@ class ServeSettings(BaseModel):
     "Watch mode: primitives per second (paper: one every 33 ms)."
     switch_interval_s: float = Field(0.001, gt=0.0, le=0.1)
     "sys.setswitchinterval while serving: short, so the idle servers answer quickly."
+    step_budget_s: float = Field(10.0, gt=0.0, le=600.0)
+    "A step command (one action or attempt) stops after this long (its status says so)."
+    max_streams: int = Field(256, ge=1, le=10_000)
+    "Event streams open at once; one more is refused (429)."
+    stream_max_s: float = Field(600.0, gt=0.0, le=86_400.0)
+    "An event stream ends after this long; the browser's EventSource reconnects at once."
     autostart: bool = True
     "Start training as soon as the servers are up."
     viser: bool = True
     "Run the viser scene (tests of the API alone turn it off)."
+    token: str | None = Field(None, min_length=8, pattern=r"^\S+$")
+    """Required by every control, settings and upload endpoint when set (``Authorization:
+    Bearer <token>`` or ``X-Token``); ``serve`` refuses to bind anything but loopback
+    without one. Printable, no spaces, at least 8 characters."""
+    viser_controls: bool | None = None
+    "Show the viser panel's controls (None: on loopback yes, exposed no: the viser port has no token)."
+
+    @property
+    def exposed(self) -> bool:
+        """Bound to an address other machines can reach."""
+        return not is_loopback(self.host)
+
+    @property
+    def show_viser_controls(self) -> bool:
+        return (not self.exposed) if self.viser_controls is None else self.viser_controls
 
     @classmethod
     def from_env(cls, **overrides) -> "ServeSettings":
         values = {}
         for name in cls.model_fields:
             raw = os.environ.get(f"LEMSOCCER_{name.upper()}")
-            if raw is not None:
+            if raw:  # unset or empty: the default
                 values[name] = raw
         values.update({k: v for k, v in overrides.items() if v is not None})
         return cls.model_validate(values)

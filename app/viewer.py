@@ -29,7 +29,8 @@ MIN_FRAME_PERIOD = 1.0 / 30.0
 
 
 class ViserDashboard:
-    def __init__(self, worker, host: str = "127.0.0.1", port: int = 8080, params: Params | None = None):
+    def __init__(self, worker, host: str = "127.0.0.1", port: int = 8080, params: Params | None = None,
+                 controls: bool = True):
         self.worker = worker
         self.params = params or worker.session.params
         ensure_free(host, port, "viser port")
@@ -42,7 +43,7 @@ class ViserDashboard:
         self.port = actual
         self.host = host
         self.scene = FieldScene(self.server, self.params)
-        self.gui = DashboardGui(self.server, worker, self.params)
+        self.gui = DashboardGui(self.server, worker, self.params, controls=controls)
         self._new = threading.Event()
         self._force = threading.Event()
         self._stop = False

@@ -38,12 +38,21 @@ class Conflict(Refused):
     """The command does not fit the run state (e.g. step while running)."""
 
 
+class Busy(Refused):
+    """Too many commands are waiting already (the worker is in a long one)."""
+
+
+MAX_PENDING_COMMANDS = 32
+"chosen: commands queued at once; more are refused, so a flood of requests cannot grow the queue."
+
+
 class TrainingWorker:
     def __init__(self, settings: TrainSettings | None = None, params=None, snapshot_hz: float = 5.0,
-                 watch_hz: float = 30.0):
+                 watch_hz: float = 30.0, step_budget_s: float | None = 10.0):
         self.session = Session(settings or TrainSettings(), params)
         self.snapshot_period = 1.0 / snapshot_hz
         self.watch_period = 1.0 / watch_hz
+        self.step_budget_s = step_budget_s
         self.run_state = "idle"
         self._commands: deque = deque()
         self._wake = threading.Event()
@@ -84,6 +93,8 @@ class TrainingWorker:
         fut: Future = Future()
         if not self.alive:
             self._run_command(name, args, fut)  # no thread (tests): run it here
+        elif len(self._commands) >= MAX_PENDING_COMMANDS:
+            fut.set_exception(Busy(f"{MAX_PENDING_COMMANDS} commands are waiting already; try again shortly"))
         else:
             self._commands.append((name, args, fut))
             self._wake.set()
@@ -132,8 +143,11 @@ class TrainingWorker:
             raise Refused(f"unit must be one of {', '.join(STEP_UNITS)}")
         if self.run_state == "running":
             raise Conflict("pause before stepping")
-        self.session.step_unit(unit)
+        taken, ended = self.session.step_unit(unit, budget_s=self.step_budget_s)
         self.run_state = "paused"
+        if not ended:
+            self._message = (f"step stopped after {taken:,} time steps ({self.step_budget_s:g} s): "
+                             f"field 0's {unit} has not ended yet")
 
     def _cmd_reset(self) -> None:
         self.session.reset()

@@ -1,12 +1,18 @@
 // The LEM soccer dashboard: status (server-sent events), controls, settings form,
 // camera frame (polled PNG), learning curve (drawn on a canvas), downloads.
 // Everything talks to the FastAPI app under /api; the 3-D scene is viser in an iframe.
+// A server with a token (exposed mode) wants it for controls, settings and uploads: the
+// page takes it from ?token=... (then drops it from the address bar) or asks for it on
+// the first refusal, keeps it for this tab (sessionStorage) and sends it as a header.
 "use strict";
 
 const $ = (id) => document.getElementById(id);
 const NUMERIC = new Set(["alpha", "gamma"]);
 const INTEGER = new Set(["dt", "seed", "fields"]);
 
+const TOKEN_KEY = "lemsoccer-token";
+let token = null;
+let tokenRequired = false;
 let lastStatus = null;
 let knownSettings = null;
 let formDirty = false;
@@ -24,7 +30,51 @@ function say(text, kind = "") {
   m.className = "message " + kind;
 }
 
-async function api(method, path, body, headers = {}) {
+// ------------------------------------------------------------------- token
+function loadToken() {
+  const url = new URL(location.href);
+  const fromUrl = url.searchParams.get("token");
+  if (fromUrl) {
+    saveToken(fromUrl);
+    url.searchParams.delete("token");  // not left in the address bar, a screenshot or a shared link
+    history.replaceState(null, "", url.pathname + url.search + url.hash);
+  } else {
+    try { token = sessionStorage.getItem(TOKEN_KEY); } catch (e) { token = null; }
+  }
+}
+
+function saveToken(t) {
+  token = t ? t.trim() : null;
+  try {
+    if (token) sessionStorage.setItem(TOKEN_KEY, token); else sessionStorage.removeItem(TOKEN_KEY);
+  } catch (e) { /* private mode: kept in memory only */ }
+}
+
+function askToken(reason) {
+  const t = window.prompt(`${reason}\n\nThe server's token (the teacher's LEMSOCCER_TOKEN):`, "");
+  if (!t) return false;
+  saveToken(t);
+  return true;
+}
+
+function showToken(state) {
+  const pill = $("token-pill");
+  pill.hidden = !tokenRequired;
+  pill.textContent = { ok: "controls unlocked", bad: "wrong token: view only", none: "view only: enter token" }[state];
+  pill.className = "pill " + (state === "ok" ? "ok" : state === "bad" ? "bad" : "");
+}
+
+async function checkToken() {
+  if (!tokenRequired) return;
+  if (!token) { showToken("none"); return; }
+  const r = await fetch("/api/auth", { headers: { Authorization: `Bearer ${token}` } });
+  if (r.ok) showToken("ok");
+  else { saveToken(null); showToken("bad"); }
+}
+
+async function api(method, path, body, retried = false) {
+  const headers = {};
+  if (token) headers.Authorization = `Bearer ${token}`;
   const opts = { method, headers };
   if (body !== undefined) {
     if (body instanceof Blob || body instanceof ArrayBuffer) {
@@ -38,6 +88,15 @@ async function api(method, path, body, headers = {}) {
   const r = await fetch(path, opts);
   let data = null;
   try { data = await r.json(); } catch (e) { data = null; }
+  if (r.status === 401 && !retried) {
+    tokenRequired = true;
+    saveToken(null);
+    showToken("none");
+    if (askToken(data && data.detail ? data.detail : "This server needs its token.")) {
+      await checkToken();
+      return api(method, path, body, true);
+    }
+  }
   if (!r.ok) {
     let detail = data && data.detail !== undefined ? data.detail : r.statusText;
     if (Array.isArray(detail)) detail = detail.map((d) => `${(d.loc || []).slice(1).join(".")}: ${d.msg}`).join("; ");
@@ -228,8 +287,14 @@ async function refreshCurve() {
 
 // ------------------------------------------------------------------- start
 async function init() {
+  loadToken();
+  $("token-pill").addEventListener("click", async () => {
+    if (askToken("Controls, settings and uploads need the server's token.")) await checkToken();
+  });
   try {
     const cfg = await api("GET", "/api/config");
+    tokenRequired = Boolean(cfg.token_required);
+    await checkToken();
     if (cfg.viser_port) {
       const url = `${location.protocol}//${location.hostname}:${cfg.viser_port}/`;
       $("viser").src = url;

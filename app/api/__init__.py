@@ -7,6 +7,7 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
+from ..limits import BodyLimit
 from ..services import Services
 from ..settings import ServeSettings
 from .routers import camera, control, metrics, pages, qtable, status, stream
@@ -31,4 +32,5 @@ def create_app(services: Services | None = None, settings: ServeSettings | None 
     for r in (status, control, settings_routes, qtable, metrics, camera, stream, pages):
         app.include_router(r.router)
     app.mount("/static", StaticFiles(directory=pages.STATIC_DIR, check_dir=False), name="static")
+    app.add_middleware(BodyLimit)
     return app

@@ -8,7 +8,7 @@ from fastapi import HTTPException, Request
 
 from ..services import Services
 from ..settings import ServeSettings
-from ..worker import Conflict, Refused, TrainingWorker
+from ..worker import Busy, Conflict, Refused, TrainingWorker
 
 COMMAND_TIMEOUT_S = 120.0  # one attempt on 4096 fields is the slowest command
 
@@ -34,6 +34,8 @@ async def run_command(worker: TrainingWorker, name: str, *args):
         return await asyncio.wait_for(asyncio.wrap_future(fut), COMMAND_TIMEOUT_S)
     except Conflict as exc:
         raise HTTPException(status_code=409, detail=str(exc)) from None
+    except Busy as exc:
+        raise HTTPException(status_code=429, detail=str(exc), headers={"Retry-After": "1"}) from None
     except Refused as exc:
         raise HTTPException(status_code=400, detail=str(exc)) from None
     except asyncio.TimeoutError:

@@ -1,4 +1,5 @@
-"""Run control: start, pause, resume, step (one primitive, action or attempt), reset."""
+"""Run control: start, pause, resume, step (one primitive, action or attempt), reset (all need
+the token, if the server has one)."""
 from __future__ import annotations
 
 from typing import Literal
@@ -6,8 +7,9 @@ from typing import Literal
 from fastapi import APIRouter, Depends
 
 from ..dependencies import get_worker, run_command
+from ..security import require_token
 
-router = APIRouter(prefix="/api/control", tags=["control"])
+router = APIRouter(prefix="/api/control", tags=["control"], dependencies=[Depends(require_token)])
 
 
 @router.post("/start")

@@ -8,6 +8,7 @@ from core.qlearning import MAX_QTABLE_BYTES, qtable_csv, qtable_json, qtable_npz
 
 from ...uploads import parse_qtable, sniff
 from ..dependencies import get_worker, run_command
+from ..security import require_token
 
 router = APIRouter(prefix="/api", tags=["qtable"])
 
@@ -79,7 +80,7 @@ async def uploaded_bytes(request: Request) -> bytes:
     return await upload.read(MAX_QTABLE_BYTES + 1)
 
 
-@router.put("/qtable", openapi_extra={"requestBody": {"content": UPLOAD_TYPES}},
+@router.put("/qtable", dependencies=[Depends(require_token)], openapi_extra={"requestBody": {"content": UPLOAD_TYPES}},
             responses={400: {"description": "not a valid Q-table (the reason in detail)"},
                        413: {"description": "file too large"}})
 async def put_qtable(request: Request, worker=Depends(get_worker)) -> dict:

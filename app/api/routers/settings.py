@@ -5,6 +5,7 @@ from fastapi import APIRouter, Depends
 
 from ...settings import SettingsPatch, TrainSettings
 from ..dependencies import get_worker, run_command
+from ..security import require_token
 
 router = APIRouter(prefix="/api", tags=["settings"])
 
@@ -14,7 +15,7 @@ async def get_settings(worker=Depends(get_worker)) -> dict:
     return worker.snapshot.settings
 
 
-@router.put("/settings", response_model=TrainSettings)
+@router.put("/settings", response_model=TrainSettings, dependencies=[Depends(require_token)])
 async def put_settings(patch: SettingsPatch, worker=Depends(get_worker)) -> dict:
     """Change any of the settings. Out-of-range or unknown values: 422 with the reason;
     values that cannot be applied now (e.g. the uploaded policy without a table): 400.

@@ -4,6 +4,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Request, Response
 
 from ..dependencies import get_serve_settings, get_services, get_worker
+from ..security import require_token
 
 router = APIRouter(prefix="/api", tags=["status"])
 
@@ -27,4 +28,13 @@ async def config(request: Request, services=Depends(get_services), settings=Depe
         "api_port": services.api_port,
         "snapshot_hz": settings.snapshot_hz,
         "watch_hz": settings.watch_hz,
+        "token_required": settings.token is not None,
+        "viser_controls": settings.show_viser_controls,
     }
+
+
+@router.get("/auth", dependencies=[Depends(require_token)])
+async def auth(settings=Depends(get_serve_settings)) -> dict:
+    """200 if the request carries the server's token (or the server has none), else 401:
+    the dashboard page checks a token with this before it unlocks its controls."""
+    return {"ok": True, "token_required": settings.token is not None}

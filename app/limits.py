@@ -1,0 +1,64 @@
+"""Bounds on what one client can make the server hold: the size of a request body (every
+route: uvicorn itself reads any length) and the number of open event streams."""
+from __future__ import annotations
+
+import threading
+
+from fastapi import HTTPException
+from starlette.responses import JSONResponse
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+MAX_BODY_BYTES = 2_000_000
+"chosen: the largest upload (a 1 MB Q-table, multipart) with room to spare."
+
+
+class BodyLimit:
+    """413 for a request body over ``limit`` bytes: at once if its Content-Length says so,
+    else as soon as the bytes received pass it (a chunked body)."""
+
+    def __init__(self, app: ASGIApp, limit: int = MAX_BODY_BYTES):
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        length = dict(scope["headers"]).get(b"content-length")
+        if length is not None and (not length.isdigit() or int(length) > self.limit):
+            code, why = (413, f"request body larger than {self.limit} bytes") if length.isdigit() else (
+                400, "Content-Length is not a number")
+            await JSONResponse({"detail": why}, status_code=code)(scope, receive, send)
+            return
+        received = 0
+
+        async def limited() -> Message:
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.limit:  # raised inside the handler that reads: FastAPI answers 413
+                    raise HTTPException(status_code=413, detail=f"request body larger than {self.limit} bytes")
+            return message
+
+        await self.app(scope, limited, send)
+
+
+class StreamSlots:
+    """At most ``limit`` event streams at once; one more is refused (429) instead of
+    queueing without end."""
+
+    def __init__(self, limit: int):
+        self.limit = limit
+        self.open = 0
+        self._lock = threading.Lock()
+
+    def take(self) -> None:
+        with self._lock:
+            if self.open >= self.limit:
+                raise HTTPException(status_code=429, headers={"Retry-After": "5"},
+                                    detail=f"{self.limit} event streams are open already; try again later")
+            self.open += 1
+
+    def give_back(self) -> None:
+        with self._lock:
+            self.open -= 1

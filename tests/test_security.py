@@ -1,0 +1,231 @@
+"""Exposed mode: with a token, every route that changes something refuses a missing or
+wrong one (the routes are read off the app, so a new one cannot slip through), watching
+stays open, serve refuses to bind another address without a token, the viser panel is
+view only when exposed, and the Docker image stops without its token."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi.routing import APIRoute
+from fastapi.testclient import TestClient
+
+from app.api import create_app
+from app.api.security import require_token
+from app.services import Services
+from app.settings import ServeSettings, TrainSettings
+from core import states as S
+from core.qlearning import load_qtable_bytes, qtable_npz_bytes
+
+ROOT = Path(__file__).resolve().parents[1]
+TOKEN = "class-token-7f3a9c"
+READ_ONLY = {"GET", "HEAD"}
+BODIES = {("PUT", "/api/settings"): {"json": {"alpha": 0.2}},
+          ("PUT", "/api/qtable"): {"content": qtable_npz_bytes(np.ones((S.N_STATES, 9)))}}
+
+
+@pytest.fixture(scope="module")
+def app():
+    services = Services(ServeSettings(viser=False, autostart=False, token=TOKEN), TrainSettings(fields=4))
+    return create_app(services=services)
+
+
+@pytest.fixture(scope="module")
+def client(app):
+    with TestClient(app) as c:
+        yield c
+
+
+def depends_on(dependant, fn) -> bool:
+    return any(d.call is fn or depends_on(d, fn) for d in dependant.dependencies)
+
+
+def walk(routes):
+    for r in routes:
+        if isinstance(r, APIRoute):
+            yield r
+        sub = getattr(r, "original_router", None)  # newer FastAPI keeps an included router as one node
+        if sub is not None:
+            yield from walk(sub.routes)
+
+
+def api_routes(app) -> list[APIRoute]:
+    return list(walk(app.routes))
+
+
+def protected(app) -> list[tuple[str, str]]:
+    return sorted((m, r.path) for r in api_routes(app) if depends_on(r.dependant, require_token) for m in r.methods)
+
+
+def changing(app) -> list[tuple[str, str]]:
+    return sorted((m, r.path) for r in api_routes(app) for m in r.methods - READ_ONLY)
+
+
+def test_the_walk_finds_every_route_of_the_schema(client, app):
+    spec = client.get("/openapi.json").json()["paths"]
+    in_schema = sorted((m.upper(), p) for p, ops in spec.items() for m in ops)
+    walked = {(m, r.path) for r in api_routes(app) for m in r.methods}
+    assert set(in_schema) <= walked, set(in_schema) - walked
+
+
+def test_every_route_that_changes_something_needs_the_token(app):
+    assert len(changing(app)) >= 8, changing(app)  # 6 controls, settings, Q-table
+    missing = set(changing(app)) - set(protected(app))
+    assert not missing, f"routes that change something without Depends(require_token): {sorted(missing)}"
+    assert {("POST", "/api/control/start"), ("POST", "/api/control/step"), ("POST", "/api/control/reset"),
+            ("PUT", "/api/settings"), ("PUT", "/api/qtable"), ("GET", "/api/auth")} <= set(protected(app))
+
+
+def test_nothing_else_takes_requests_that_change_something(app, client):
+    # the other routes are the docs (GET) and the static files, a mount that answers GET alone
+    for r in app.routes:
+        if not isinstance(r, APIRoute) and getattr(r, "original_router", None) is None:
+            assert getattr(r, "methods", None) in (None, {"GET", "HEAD"}), r
+    for method in ("POST", "PUT", "DELETE", "PATCH"):
+        assert client.request(method, "/static/dashboard.js").status_code == 405
+        assert client.request(method, "/").status_code == 405
+
+
+def send(client, method, path, headers):
+    return client.request(method, path, headers=headers, **BODIES.get((method, path), {}))
+
+
+@pytest.mark.parametrize("headers, why", [
+    ({}, "needs its token"),
+    ({"Authorization": "Bearer wrong-token-123"}, "wrong token"),
+    ({"X-Token": "wrong-token-123"}, "wrong token"),
+    ({"Authorization": f"Basic {TOKEN}"}, "needs its token"),  # the token, but not as a bearer token
+    ({"Authorization": "Bearer"}, "needs its token"),
+    ({"Authorization": f"Bearer {TOKEN}x"}, "wrong token"),
+    ({"Authorization": f"Bearer {TOKEN[:-1]}"}, "wrong token"),
+    ({"X-Token": ""}, "needs its token"),
+])
+def test_protected_routes_refuse_missing_or_wrong_token_and_change_nothing(app, client, headers, why):
+    worker = app.state.services.worker
+    before_q = client.get("/api/qtable.npz").content
+    before_settings = client.get("/api/settings").json()
+    for method, path in sorted(set(protected(app)) | set(changing(app))):
+        version = worker.snapshot.version
+        r = send(client, method, path, headers)
+        assert r.status_code == 401, (method, path, r.status_code, r.text)
+        assert why in r.json()["detail"] and r.headers["www-authenticate"].startswith("Bearer"), (method, path)
+        assert worker.snapshot.version == version, f"{method} {path} ran a command without the token"
+    assert worker.run_state == "idle"
+    assert client.get("/api/settings").json() == before_settings
+    np.testing.assert_array_equal(load_qtable_bytes(client.get("/api/qtable.npz").content),
+                                  load_qtable_bytes(before_q))
+
+
+@pytest.mark.parametrize("headers", [{"Authorization": f"Bearer {TOKEN}"}, {"authorization": f"bearer {TOKEN}"},
+                                     {"X-Token": TOKEN}])
+def test_protected_routes_accept_the_token(app, client, headers):
+    for method, path in protected(app):
+        r = send(client, method, path, headers)
+        assert r.status_code not in (401, 403) and r.status_code < 500, (method, path, r.status_code, r.text)
+    assert client.put("/api/settings", json={"alpha": 0.3}, headers=headers).json()["alpha"] == 0.3
+    client.post("/api/control/reset", headers=headers)
+
+
+def test_watching_needs_no_token(client):
+    for path in ("/", "/api/status", "/api/config", "/api/settings", "/api/qtable.npz", "/api/qtable.csv",
+                 "/api/qtable.json", "/api/metrics", "/api/metrics?format=csv", "/api/camera.png",
+                 "/api/stream?limit=1&interval=0.02", "/static/dashboard.js", "/docs", "/openapi.json"):
+        assert client.get(path).status_code == 200, path
+    cfg = client.get("/api/config").json()
+    assert cfg["token_required"] is True and cfg["viser_controls"] is True  # loopback: shown unless told otherwise
+
+
+def test_openapi_documents_the_token(client):
+    spec = client.get("/openapi.json").json()
+    assert {"HTTPBearer", "APIKeyHeader"} <= set(spec["components"]["securitySchemes"])
+    assert spec["paths"]["/api/control/start"]["post"]["security"]
+    assert "security" not in spec["paths"]["/api/status"]["get"]
+
+
+def test_no_token_no_guard():
+    services = Services(ServeSettings(viser=False, autostart=False), TrainSettings(fields=4))
+    with TestClient(create_app(services=services)) as c:
+        assert c.post("/api/control/step").status_code == 200
+        assert c.get("/api/auth").json() == {"ok": True, "token_required": False}
+        assert c.get("/api/config").json()["token_required"] is False
+
+
+def test_exposed_and_viser_controls_follow_the_host():
+    assert not ServeSettings().exposed and ServeSettings().show_viser_controls
+    for host in ("127.0.0.1", "127.0.0.2", "::1", "localhost"):
+        assert not ServeSettings(host=host).exposed, host
+    for host in ("0.0.0.0", "::", "192.168.1.20", "10.0.0.5", "lab-pc.example.org"):
+        s = ServeSettings(host=host)
+        assert s.exposed and not s.show_viser_controls, host
+    assert ServeSettings(host="0.0.0.0", viser_controls=True).show_viser_controls
+    assert not ServeSettings(viser_controls=False).show_viser_controls
+    for bad in ("short", "has space in it", ""):
+        with pytest.raises(ValueError):
+            ServeSettings(token=bad)
+
+
+def test_token_from_the_environment(monkeypatch):
+    monkeypatch.setenv("LEMSOCCER_TOKEN", TOKEN)
+    assert ServeSettings.from_env().token == TOKEN
+    assert ServeSettings.from_env(token="another-token-1").token == "another-token-1"
+    monkeypatch.setenv("LEMSOCCER_TOKEN", "")
+    assert ServeSettings.from_env().token is None
+
+
+def serve(*args, env_token=None, timeout=60):
+    env = {k: v for k, v in os.environ.items() if k != "LEMSOCCER_TOKEN"}
+    if env_token is not None:
+        env["LEMSOCCER_TOKEN"] = env_token
+    return subprocess.run([sys.executable, "-m", "app.cli", "serve", *args, "--port", "0", "--viser-port", "0",
+                           "--paused"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "::", "192.0.2.1"])
+def test_serve_refuses_to_start_exposed_without_a_token(host):
+    res = serve("--host", host)  # exits before binding anything
+    assert res.returncode == 2, res.stderr
+    assert "needs a token" in res.stderr or "need a token" in res.stderr
+    assert "--token" in res.stderr and "LEMSOCCER_TOKEN" in res.stderr and "127.0.0.1" in res.stderr
+
+
+def test_serve_refuses_a_weak_token():
+    res = serve("--host", "192.0.2.1", "--token", "abc")
+    assert res.returncode == 2 and "token" in res.stderr and "at least 8" in res.stderr
+
+
+def test_docker_image_stops_without_its_token():
+    text = (ROOT / "Dockerfile").read_text()
+    cmd = json.loads(re.search(r"^CMD (\[.*\])$", text, re.M).group(1))
+    assert cmd[:2] == ["sh", "-c"] and "exec lemsoccer serve --host 0.0.0.0" in cmd[2]
+    env = {k: v for k, v in os.environ.items() if k != "LEMSOCCER_TOKEN"}
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=10)
+    assert res.returncode == 2
+    assert "docker run -e LEMSOCCER_TOKEN" in res.stderr and "token" in res.stderr
+    # with a token the check passes on to the server (here a stand-in that only reports its arguments)
+    fake = cmd[2].replace("exec lemsoccer serve", "echo serve")
+    res = subprocess.run(["sh", "-c", fake], env={**env, "LEMSOCCER_TOKEN": TOKEN}, capture_output=True, text=True)
+    assert res.returncode == 0 and res.stdout.strip() == "serve --host 0.0.0.0"
+
+
+def viser_labels(services) -> set[str]:
+    gui = services.viser.server.gui
+    return {getattr(h, "label", None) for h in gui._gui_input_handle_from_uuid.values()}
+
+
+@pytest.mark.parametrize("controls, shown", [(None, True), (False, False), (True, True)])
+def test_viser_panel_view_only_unless_told(controls, shown):
+    services = Services(ServeSettings(viser_port=0, autostart=False, viser_controls=controls), TrainSettings(fields=4))
+    services.start()
+    try:
+        labels = viser_labels(services)
+        assert ("apply settings" in labels) is shown and ("step" in labels) is shown
+        assert "download qtable.npz" in labels  # watching (and taking the table home) stays
+        assert (services.viser.gui.inputs != {}) is shown
+    finally:
+        services.stop()
