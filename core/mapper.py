@@ -118,28 +118,32 @@ def project_features(robot_xy, robot_theta, ball_xy, fp: FieldParams, cam: Camer
     }
 
 
-def _position(x, split):
-    return np.where(x < -split, S.LEFT, np.where(x > split, S.RIGHT, S.CENTRE))
+def _three_way(value, low, high):
+    """0 below ``low``, 1 from ``low`` to ``high``, 2 above: (value >= low) + (value > high)."""
+    return (value >= low).astype(np.int64) + (value > high)
 
 
 def classify(feat: dict[str, np.ndarray], ball_memory: np.ndarray, goal_memory: np.ndarray,
              sp: StateParams) -> np.ndarray:
     """Features -> state indices; updates the last-seen-side memories in place
-    (-1 left, +1 right), which name the lost-into-left/right states (paper 4.1a)."""
+    (-1 left, +1 right), which name the lost-into-left/right states (paper 4.1a).
+
+    Position: Left below -split, Right above +split (codes 0, 1, 2 = L, C, R).
+    Size: Near at or above the near limit, Far below the far limit (0, 1, 2 = N, M, F).
+    Orientation: Left-oriented below -split, Right-oriented above +split."""
     bseen, gseen = feat["ball_seen"], feat["goal_seen"]
     bx, gx = feat["ball_x"], feat["goal_x"]
     ball_memory[bseen] = np.where(bx[bseen] < 0, -1, 1)
     goal_memory[gseen] = np.where(gx[gseen] < 0, -1, 1)
-    bsize = np.where(feat["ball_d"] >= sp.ball_near_px, S.NEAR,
-                     np.where(feat["ball_d"] < sp.ball_far_px, S.FAR, S.MIDDLE))
-    ball = np.where(bseen, _position(bx, sp.position_split) * 3 + bsize,
+    split = sp.position_split
+    bd = feat["ball_d"]
+    bsize = (bd < sp.ball_near_px).astype(np.int64) + (bd < sp.ball_far_px)
+    ball = np.where(bseen, _three_way(bx, -split, split) * 3 + bsize,
                     np.where(ball_memory < 0, S.BALL_LOST_LEFT, S.BALL_LOST_RIGHT))
-    gsize = np.where(feat["goal_h"] >= sp.goal_near_px, S.NEAR,
-                     np.where(feat["goal_h"] < sp.goal_far_px, S.FAR, S.MIDDLE))
-    go = feat["goal_o"]
-    orient = np.where(go < -sp.orientation_split, S.LEFT_ORIENTED,
-                      np.where(go > sp.orientation_split, S.RIGHT_ORIENTED, S.FRONT_ORIENTED))
-    goal = np.where(gseen, _position(gx, sp.position_split) * 9 + gsize * 3 + orient,
+    gh = feat["goal_h"]
+    gsize = (gh < sp.goal_near_px).astype(np.int64) + (gh < sp.goal_far_px)
+    orient = _three_way(feat["goal_o"], -sp.orientation_split, sp.orientation_split)
+    goal = np.where(gseen, _three_way(gx, -split, split) * 9 + gsize * 3 + orient,
                     np.where(goal_memory < 0, S.GOAL_LOST_LEFT, S.GOAL_LOST_RIGHT))
     return (ball * S.N_GOAL + goal).astype(np.int64)
 

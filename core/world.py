@@ -71,8 +71,8 @@ class World:
         pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, buf)
         ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).astype(np.int64)
         row_of = {int(b): r for r, b in enumerate(ids)}
-        self._ball_row = np.array([row_of[b.id] for b in self.ball_bodies])
-        self._robot_row = np.array([row_of[b.id] for b in self.robot_bodies])
+        self._ball_row = self._as_slice(np.array([row_of[b.id] for b in self.ball_bodies]))
+        self._robot_row = self._as_slice(np.array([row_of[b.id] for b in self.robot_bodies]))
         self._n_bodies = len(ids)
         self._set_records = np.zeros((self._n_bodies, 3))  # vx, vy, w in layout order
         lay = pb.get_body_layout(_SET_FLAGS)
@@ -94,6 +94,16 @@ class World:
         self.steps = 0
         for i in range(self.n):
             self.place(i, (0.0, 0.0), math.pi / 2, (0.0, 0.5))
+
+    @staticmethod
+    def _as_slice(rows: np.ndarray):
+        """Evenly spaced rows as a slice (views instead of fancy-index copies), else the array."""
+        if len(rows) == 1:
+            return slice(int(rows[0]), int(rows[0]) + 1)
+        step = int(rows[1] - rows[0]) if len(rows) > 1 else 1
+        if step > 0 and np.array_equal(rows, rows[0] + step * np.arange(len(rows))):
+            return slice(int(rows[0]), int(rows[0]) + step * len(rows), step)
+        return rows
 
     # ----------------------------------------------------------------- placing
     def place(self, i: int, robot_xy, robot_theta: float, ball_xy, ball_v=(0.0, 0.0)) -> None:
@@ -159,9 +169,9 @@ class World:
         data = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, self._get_stride)
         pos = self._get_pos
         self.robot_xy = data[rr, pos:pos + 2] - self.offset
-        self.robot_theta = data[rr, self._get_ang].copy()
+        self.robot_theta = np.array(data[rr, self._get_ang])
         self.ball_xy = data[br, pos:pos + 2] - self.offset
-        ball_v = data[br, self._get_vel:self._get_vel + 2] * p.ball_friction  # paper 6.1: x0.8 per step
+        ball_v = data[br, self._get_vel:self._get_vel + 2] * p.ball_friction  # paper 6.1: x0.8 per step (a copy)
         slow = np.einsum("ij,ij->i", ball_v, ball_v) < p.ball_stop_speed ** 2
         ball_v[slow] = 0.0  # no subnormal decay (STYLE.md)
         self.ball_v = ball_v
