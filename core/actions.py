@@ -82,8 +82,11 @@ class ActionRunner:
         for j, i in enumerate(idx):
             v = (0.0, 0.0) if ball_v is None else np.atleast_2d(ball_v)[j]
             self.world.place(int(i), robot_xy[j], float(robot_theta[j]), ball_xy[j], v)
-        self.mapper.reset(self.world, idx)
-        self.state[idx] = self.mapper.map(self.world, idx)
+        if hasattr(self.mapper, "reset_and_map"):
+            self.state[idx] = self.mapper.reset_and_map(self.world, idx)
+        else:
+            self.mapper.reset(self.world, idx)
+            self.state[idx] = self.mapper.map(self.world, idx)
         self.action[idx] = -1
         self.action_primitives[idx] = 0
         self.attempt_primitives[idx] = 0

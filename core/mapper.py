@@ -191,6 +191,15 @@ class GeometricMapper:
         self.ball_memory[idx], self.goal_memory[idx] = bm, gm
         return out
 
+    def reset_and_map(self, world, idx) -> np.ndarray:
+        """``reset(world, idx)`` then ``map(world, idx)`` with one projection."""
+        idx = np.atleast_1d(np.asarray(idx))
+        feat = self.features(world.robot_xy[idx], world.robot_theta[idx], world.ball_xy[idx])
+        bm, gm = feat["ball_side"].copy(), feat["goal_side"].copy()
+        out = classify(feat, bm, gm, self.sp)
+        self.ball_memory[idx], self.goal_memory[idx] = bm, gm
+        return out
+
     def map_poses(self, robot_xy, robot_theta, ball_xy) -> np.ndarray:
         """States of free-standing poses, memory seeded from the true sides (no side effects)."""
         feat = self.features(robot_xy, robot_theta, ball_xy)
