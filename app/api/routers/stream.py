@@ -50,7 +50,7 @@ async def stream(request: Request, interval: float = Query(0.25, ge=0.02, le=10.
                 elif quiet >= 15.0:
                     quiet = 0.0
                     yield ": keep-alive\n\n"
-                await asyncio.sleep(interval)
+                await asyncio.sleep(max(0.0, min(interval, end - time.monotonic())))
                 quiet += interval
         finally:
             release()
