@@ -13,7 +13,6 @@ import glob
 import io
 import os
 import re
-import tempfile
 import time
 import zipfile
 from dataclasses import replace
@@ -21,6 +20,7 @@ from dataclasses import replace
 import numpy as np
 
 from .checkpoint import check_trainer_state, config_of, unpack
+from .qlearning import atomic_write
 
 MAX_CHECKPOINT_BYTES = 1 << 30
 _NAME = re.compile(r"^ckpt-(\d{15})\.npz$")
@@ -47,29 +47,9 @@ def npz_bytes(members: dict[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
-def _fsync_folder(folder: str) -> None:
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def write_file_atomic(path: str, data: bytes) -> None:
     """Temp file in the same folder, fsync, rename, fsync the folder: whole or absent."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=_TEMP_PREFIX)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    _fsync_folder(folder)
+    atomic_write(path, data, prefix=_TEMP_PREFIX)
 
 
 class CheckpointWriter:

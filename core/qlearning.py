@@ -129,11 +129,12 @@ def qtable_json(q: np.ndarray) -> dict:
             "q": [[float(v) for v in row] for row in q]}
 
 
-def atomic_write(path: str, data: bytes) -> None:
-    """Write a whole file or nothing: temp file in the same folder, fsync, rename."""
+def atomic_write(path: str, data: bytes, prefix: str = ".tmp-") -> None:
+    """Write a whole file or nothing: temp file in the same folder, fsync, rename, then
+    fsync the folder so the rename itself survives a crash."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=prefix)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -144,3 +145,13 @@ def atomic_write(path: str, data: bytes) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    try:
+        dfd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(dfd)
+    except OSError:
+        pass
+    finally:
+        os.close(dfd)
