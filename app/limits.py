@@ -2,6 +2,7 @@
 route: uvicorn itself reads any length) and the number of open event streams."""
 from __future__ import annotations
 
+import asyncio
 import threading
 
 from fastapi import HTTPException
@@ -62,3 +63,42 @@ class StreamSlots:
     def give_back(self) -> None:
         with self._lock:
             self.open -= 1
+
+
+class SnapshotBell:
+    """Wakes the event streams when the worker publishes a snapshot, so that an open
+    stream costs nothing between snapshots (instead of each one polling). ``ring`` is
+    called from the worker thread; ``wait`` runs on the server's event loop."""
+
+    def __init__(self):
+        self.listeners = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._event: asyncio.Event | None = None
+
+    def ring(self, _snapshot=None) -> None:
+        loop = self._loop
+        if loop is not None and self.listeners:
+            try:
+                loop.call_soon_threadsafe(self._set)
+            except RuntimeError:  # that loop has closed (a test client's); the next wait attaches anew
+                pass
+
+    def _set(self) -> None:
+        event, self._event = self._event, asyncio.Event()
+        if event is not None:
+            event.set()
+
+    async def wait(self, timeout: float) -> bool:
+        """True when rung, False after ``timeout`` seconds."""
+        loop = asyncio.get_running_loop()
+        if loop is not self._loop:
+            self._loop, self._event = loop, asyncio.Event()
+        event = self._event
+        self.listeners += 1
+        try:
+            await asyncio.wait_for(event.wait(), timeout)
+            return True
+        except asyncio.TimeoutError:
+            return False
+        finally:
+            self.listeners -= 1

@@ -13,7 +13,7 @@ import threading
 
 from core.params import Params
 
-from .limits import StreamSlots
+from .limits import SnapshotBell, StreamSlots
 from .settings import ServeSettings, TrainSettings
 from .worker import TrainingWorker
 
@@ -26,6 +26,8 @@ class Services:
         self.worker = TrainingWorker(train or TrainSettings(), self.params, snapshot_hz=self.settings.snapshot_hz,
                                      watch_hz=self.settings.watch_hz, step_budget_s=self.settings.step_budget_s)
         self.streams = StreamSlots(self.settings.max_streams)
+        self.bell = SnapshotBell()  # rung with every snapshot: the event streams wait on it
+        self.worker.on_snapshot(self.bell.ring)
         self.viser = None
         self.api_port: int | None = None  # set by the command once the socket is bound
         self._old_switch = None
@@ -53,6 +55,7 @@ class Services:
 
     def stop(self) -> None:
         self.stopping.set()
+        self.bell.ring()  # streams waiting for a snapshot end now
         if self.viser is not None:
             self.viser.stop()
             self.viser = None

@@ -35,6 +35,7 @@ LIVE = ("alpha", "gamma", "dt")
 STEP_UNITS = ("primitive", "action", "attempt")
 TRAIL_LENGTH = 90  # robot positions of field 0 kept for the fading trail (3 s of play)
 START_BATCH = 64  # watch-mode starts drawn at a time (the sequence does not depend on it)
+MAX_STARTS = 4096  # chosen: the watch-mode start sequence repeats after this many (all kept in memory)
 
 
 def train_config(s: TrainSettings) -> TrainConfig:
@@ -120,9 +121,9 @@ class PolicyPlayer:
         self._new_attempt()
 
     def _take_start(self):
-        i = self.next_start
+        i = self.next_start % MAX_STARTS
         if i >= len(self.starts[2]):
-            self.starts = draw_start_sequence(2 * len(self.starts[2]), self.seed, self.params)
+            self.starts = draw_start_sequence(min(2 * len(self.starts[2]), MAX_STARTS), self.seed, self.params)
         self.next_start += 1
         return self.starts[0][i].copy(), float(self.starts[1][i]), self.starts[2][i].copy()
 

@@ -87,6 +87,11 @@ class Snapshot:
         """``status`` encoded once, for the status endpoint and the event stream."""
         return json.dumps(self.status, separators=(",", ":")).encode()
 
+    @cached_property
+    def sse_frame(self) -> bytes:
+        """The server-sent event of this snapshot, encoded once for every open stream."""
+        return b"id: %d\nevent: status\ndata: %s\n\n" % (self.version, self.status_json)
+
     def metric_rows(self) -> list[dict]:
         return self.metrics[: self.metrics_n]
 

@@ -94,3 +94,30 @@ def test_fuzz_with_a_token_and_made_up_credentials_no_5xx():
     counts, codes = fuzz(app, services, 8, time.monotonic() + 20.0)
     print(f"fuzz_api with token: requests={sum(counts.values())} statuses={codes}")
     assert sum(counts.values()) >= 100 and codes.get(401, 0) >= 50
+
+
+def test_hot_paths_answer_as_the_routes_do():
+    """GET /api/status and /api/camera.png skip FastAPI (app/api/hot.py); with a dependency
+    override they go through the routes: the two answers must be the same bytes."""
+    from fastapi.testclient import TestClient
+
+    from app.api.dependencies import get_worker
+
+    app, services = make_app()
+    with TestClient(app) as c:
+        c.post("/api/control/step")
+        for path in ("/api/status", "/api/camera.png", "/api/camera.png?v=17"):
+            hot = c.get(path)
+            app.dependency_overrides[get_worker] = lambda: services.worker  # the same worker, through the route
+            try:
+                routed = c.get(path)
+            finally:
+                app.dependency_overrides.clear()
+            assert hot.status_code == routed.status_code == 200
+            assert hot.content == routed.content, path
+            drop = {"date", "server"}
+            assert {k: v for k, v in hot.headers.items() if k not in drop} == \
+                   {k: v for k, v in routed.headers.items() if k not in drop}, path
+        # other queries and HEAD go to the routes
+        assert c.get("/api/camera.png", params={"annotated": "nonsense"}).status_code == 422
+        assert c.get("/api/status", params={"x": "1"}).status_code == 200

@@ -8,6 +8,7 @@ import json
 import os
 import re
 import subprocess
+import time
 import sys
 from pathlib import Path
 
@@ -229,3 +230,50 @@ def test_viser_panel_view_only_unless_told(controls, shown):
         assert (services.viser.gui.inputs != {}) is shown
     finally:
         services.stop()
+
+
+def test_what_a_client_can_make_the_server_hold_is_bounded():
+    """Queued commands, open event streams, request bodies and the watch-mode start
+    sequence have caps: one more is refused (429, 413) instead of growing."""
+    import threading
+
+    from app.session import MAX_STARTS, PolicyPlayer
+    from app.worker import MAX_PENDING_COMMANDS, Busy
+    from core.params import Params
+
+    services = Services(ServeSettings(viser=False, autostart=False, max_streams=2, stream_max_s=0.5),
+                        TrainSettings(fields=4))
+    worker = services.worker
+    with TestClient(create_app(services=services)) as c:
+        gate = threading.Event()
+        worker.session.step = lambda: gate.wait(10) or worker.session.trainer.step()  # the worker stuck in a step
+        first = worker.submit("step")
+        time.sleep(0.2)
+        queued = [worker.submit("pause") for _ in range(MAX_PENDING_COMMANDS)]
+        over = worker.submit("pause")
+        assert isinstance(over.exception(timeout=1), Busy)
+        r = c.post("/api/control/pause")
+        assert r.status_code == 429 and "waiting" in r.json()["detail"]
+        gate.set()
+        first.result(10)
+        for f in queued:
+            f.exception(10)
+        del worker.session.step
+        with c.stream("GET", "/api/stream") as one, c.stream("GET", "/api/stream") as two:
+            r = c.get("/api/stream", params={"limit": 1})
+            assert r.status_code == 429 and "streams" in r.json()["detail"]
+            for s in (one, two):  # read to the end (stream_max_s): the test client tells no disconnect
+                assert [line for line in s.iter_lines() if line.startswith("retry")]
+        assert services.streams.open == 0
+        assert c.get("/api/stream", params={"limit": 1}).status_code == 200
+        big = c.put("/api/settings", content=b"{" + b" " * 3_000_000 + b"}",
+                    headers={"content-type": "application/json"})
+        assert big.status_code == 413
+    player = PolicyPlayer(TrainSettings(mode="watch", policy="fuzzy"), "fuzzy", np.zeros((S.N_STATES, 9)), Params())
+    first_start = player.start
+    for _ in range(MAX_STARTS - 1):
+        player._take_start()
+    assert len(player.starts[2]) == MAX_STARTS
+    again = player._take_start()  # start MAX_STARTS + 1 is the first once more
+    assert len(player.starts[2]) == MAX_STARTS
+    np.testing.assert_array_equal(again[0], first_start[0])

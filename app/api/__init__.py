@@ -10,6 +10,7 @@ from fastapi.staticfiles import StaticFiles
 from ..limits import BodyLimit
 from ..services import Services
 from ..settings import ServeSettings
+from .hot import HotPaths
 from .routers import camera, control, metrics, pages, qtable, status, stream
 from .routers import settings as settings_routes
 
@@ -33,4 +34,5 @@ def create_app(services: Services | None = None, settings: ServeSettings | None 
         app.include_router(r.router)
     app.mount("/static", StaticFiles(directory=pages.STATIC_DIR, check_dir=False), name="static")
     app.add_middleware(BodyLimit)
+    app.add_middleware(HotPaths)  # added last: the outermost of the two
     return app

@@ -82,10 +82,14 @@ def run(args) -> int:
                   f"{'with' if settings.show_viser_controls else 'without'} controls", flush=True)
 
     services.on_start.append(announce)
-    config = uvicorn.Config(create_app(services), log_level="warning", lifespan="on", timeout_graceful_shutdown=2)
+    # keep-alive 20 s (uvicorn: 5): a page polls every few seconds, and a connection closed just as a
+    # client reuses it fails that request
+    config = uvicorn.Config(create_app(services), log_level="warning", lifespan="on", timeout_graceful_shutdown=2,
+                            timeout_keep_alive=20)
     class Server(uvicorn.Server):
         def handle_exit(self, sig, frame) -> None:
             services.stopping.set()  # the event streams end now instead of holding the shutdown up
+            services.bell.ring()
             super().handle_exit(sig, frame)
 
     server = Server(config)

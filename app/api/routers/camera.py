@@ -10,22 +10,31 @@ from ..dependencies import get_services
 
 router = APIRouter(prefix="/api", tags=["camera"])
 
-_cache: dict = {}  # (version, annotated) -> PNG bytes of the latest snapshot
+_cache: list = []  # [(snapshot, annotated, PNG bytes)] of the latest snapshot (by identity: one per app)
 _lock = threading.Lock()
 
 
-@router.get("/camera.png", response_class=Response, responses={200: {"content": {"image/png": {}}}})
-async def camera_png(annotated: bool = Query(True, description="outline the detections, write the state"),
-                     services=Depends(get_services)) -> Response:
+def camera_png(services, annotated: bool = True) -> tuple[bytes, int]:
+    """(PNG, snapshot version) of field 0's camera, rendered once per snapshot and view."""
     snap = services.worker.snapshot
-    key = (snap.version, annotated)
-    data = _cache.get(key)
-    if data is None:
-        image = views.camera_image(snap.robot_xy, snap.robot_theta, snap.ball_xy, services.params)
-        if annotated:
-            image = views.camera_view(snap, services.params, image=image)
-        data = views.png(image)
-        with _lock:
-            _cache.clear()
-            _cache[key] = data
-    return Response(data, media_type="image/png", headers={"Cache-Control": "no-store", "X-Snapshot": str(snap.version)})
+    for s, a, data in _cache:
+        if s is snap and a == annotated:
+            return data, snap.version
+    image = views.camera_image(snap.robot_xy, snap.robot_theta, snap.ball_xy, services.params)
+    if annotated:
+        image = views.camera_view(snap, services.params, image=image)
+    data = views.png(image)
+    with _lock:
+        _cache[:] = [e for e in _cache if e[0] is snap][:1] + [(snap, annotated, data)]
+    return data, snap.version
+
+
+def camera_headers(version: int) -> dict:
+    return {"Cache-Control": "no-store", "X-Snapshot": str(version)}
+
+
+@router.get("/camera.png", response_class=Response, responses={200: {"content": {"image/png": {}}}})
+async def camera(annotated: bool = Query(True, description="outline the detections, write the state"),
+                 services=Depends(get_services)) -> Response:
+    data, version = camera_png(services, annotated)
+    return Response(data, media_type="image/png", headers=camera_headers(version))

@@ -4,26 +4,29 @@ from __future__ import annotations
 import asyncio
 import time
 
-from fastapi import APIRouter, Depends, Query, Request
+from fastapi import APIRouter, Depends, Query
 from fastapi.responses import StreamingResponse
 from starlette.background import BackgroundTask
 
 from ..dependencies import get_services
 
 router = APIRouter(prefix="/api", tags=["status"])
+KEEPALIVE_S = 15.0
 
 
 @router.get("/stream", response_class=StreamingResponse,
             responses={200: {"content": {"text/event-stream": {}}},
                        429: {"description": "too many streams open (ServeSettings.max_streams)"}})
-async def stream(request: Request, interval: float = Query(0.25, ge=0.02, le=10.0),
+async def stream(interval: float = Query(0.25, ge=0.02, le=10.0),
                  limit: int | None = Query(None, ge=1, description="stop after this many events"),
                  services=Depends(get_services)) -> StreamingResponse:
-    """One ``status`` event whenever a new snapshot is out, checked every ``interval`` s,
-    and a comment every 15 s to keep the connection open. Ends when the server stops, and
-    after ``stream_max_s`` (10 min; the browser's EventSource reconnects). At most
-    ``max_streams`` at once: one more is refused with 429."""
+    """One ``status`` event whenever a new snapshot is out, at most one every ``interval``
+    s, and a comment every 15 s to keep the connection open. A stream sleeps until the
+    worker's next snapshot (no polling; a client that leaves is noticed by Starlette).
+    Ends when the server stops, and after ``stream_max_s`` (10 min; the browser's
+    EventSource reconnects). At most ``max_streams`` at once: one more is refused (429)."""
     worker = services.worker
+    bell = services.bell
     slots = services.streams
     slots.take()
     released = False
@@ -36,22 +39,26 @@ async def stream(request: Request, interval: float = Query(0.25, ge=0.02, le=10.
 
     async def events():
         try:
-            last, sent, quiet = -1, 0, 0.0
+            last, sent, next_at = -1, 0, 0.0
             end = time.monotonic() + services.settings.stream_max_s
-            yield "retry: 2000\n\n"
-            while not services.stopping.is_set() and time.monotonic() < end and not await request.is_disconnected():
+            yield b"retry: 2000\n\n"  # the browser reconnects 2 s after the stream ends
+            while not services.stopping.is_set():
+                now = time.monotonic()
+                if now >= end:
+                    return
                 snap = worker.snapshot
-                if snap.version != last:
-                    last, quiet = snap.version, 0.0
-                    sent += 1
-                    yield f"id: {snap.version}\nevent: status\ndata: {snap.status_json.decode()}\n\n"
-                    if limit is not None and sent >= limit:
-                        return
-                elif quiet >= 15.0:
-                    quiet = 0.0
-                    yield ": keep-alive\n\n"
-                await asyncio.sleep(max(0.0, min(interval, end - time.monotonic())))
-                quiet += interval
+                if snap.version == last:
+                    if not await bell.wait(min(KEEPALIVE_S, end - now)) and time.monotonic() < end:
+                        yield b": keep-alive\n\n"
+                    continue
+                if now < next_at:  # at most one event every interval s
+                    await asyncio.sleep(min(next_at, end) - now)
+                    continue
+                last, next_at = snap.version, now + interval
+                sent += 1
+                yield snap.sse_frame
+                if limit is not None and sent >= limit:
+                    return
         finally:
             release()
 
