@@ -1,0 +1,347 @@
+"""A class watching: many live viewers on one ``lemsoccer serve`` (loopback only), for a
+minute, against the same server with nobody watching.
+
+One ``lemsoccer serve --host 127.0.0.1 --port 0 --viser-port 0 --fields F`` trains in
+fast mode. The measurement alternates
+
+* **idle** windows (``--baseline`` s, before and after): nobody connected;
+* the **load** window (``--seconds`` s, 60 by default): ``--viewers`` viewers (50), each
+  doing what the dashboard page does: one server-sent-event stream (``/api/stream``),
+  a fetch of ``/api/camera.png`` for every new snapshot the stream announces (skipped
+  while the previous one is in flight, as the page does), and a poll of
+  ``/api/status`` ``--status-hz`` times a second. ``--viser-clients N`` adds N viser
+  websocket clients (the 3-D scene of N pages).
+
+Training speed comes from the status' step counter over each window; memory is the
+server's resident set (``/proc/PID/status`` VmRSS) sampled every second; errors are
+non-200 answers, failed requests and streams that ended early. Every loop here is
+bounded in time (the window) and in count (``--max-requests`` per viewer). ``--pin`` puts
+the server on one CPU and the viewers on the others.
+
+Prints machine-readable lines:
+
+    bench_viewers machine cpus=C load1=L
+    bench_viewers idle window=before seconds=S steps_per_s=X rss_mb=M
+    bench_viewers load viewers=V seconds=S steps_per_s=X requests=N sse_events=E viser_messages=W errors=K
+    bench_viewers idle window=after seconds=S steps_per_s=X rss_mb=M
+    bench_viewers memory rss_mb_start=A rss_mb_max=B rss_mb_end=C rss_mb_first_half_max=D rss_mb_second_half_max=E
+    bench_viewers latency endpoint=E n=N p50_ms=A p95_ms=B max_ms=C
+    bench_viewers throughput idle_steps_per_s=X load_steps_per_s=Y ratio=R (target >= 0.80)
+    bench_viewers client cpu_s=C  (the viewers' own CPU: they share the machine with the server)
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import re
+import resource
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import httpx
+
+HOST = "127.0.0.1"  # loopback only: this never binds or connects anywhere else
+
+
+def lemsoccer(*args: str) -> list[str]:
+    return [sys.executable, "-m", "app.cli", *args]
+
+
+def start_serve(fields: int, cpus: set[int] | None = None):
+    pin = None if cpus is None else (lambda: os.sched_setaffinity(0, cpus))
+    proc = subprocess.Popen(lemsoccer("serve", "--host", HOST, "--port", "0", "--viser-port", "0", "--fields",
+                                      str(fields)), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=pin)
+    lines: list[str] = []
+    deadline = time.time() + 90
+    for line in proc.stdout:
+        lines.append(line)
+        m = re.search(r"dashboard (http://\S+/) .*viser scene (http://\S+/)\)", line)
+        if m:
+            def drain():
+                for rest in proc.stdout:
+                    lines.append(rest)
+            threading.Thread(target=drain, daemon=True).start()
+            return proc, m.group(1), m.group(2), lines
+        if time.time() > deadline:
+            break
+    proc.kill()
+    raise RuntimeError("serve did not print its URLs:\n" + "".join(lines[-20:]))
+
+
+def rss_mb(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def thread_cpu(pid: int) -> dict[str, float]:
+    """CPU seconds of each thread of the server (/proc/PID/task)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out: dict[str, float] = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as fh:
+                raw = fh.read()
+        except FileNotFoundError:
+            continue
+        name = raw[raw.index("(") + 1: raw.rindex(")")]
+        fields = raw[raw.rindex(")") + 2:].split()
+        out[f"{name}-{tid}"] = (int(fields[11]) + int(fields[12])) / tick
+    return out
+
+
+def cpu_delta(a: dict[str, float], b: dict[str, float], seconds: float) -> str:
+    """The server's share of a core over a window: in all, and its three busiest threads
+    (the trainer, the event loop, viser's)."""
+    d = sorted(((b[k] - a.get(k, 0.0)) / seconds for k in b), reverse=True)
+    return f"total={sum(d):.2f} busiest=" + ",".join(f"{v:.2f}" for v in d[:3])
+
+
+class Tally:
+    def __init__(self):
+        self.requests = 0
+        self.sse_events = 0
+        self.viser_messages = 0
+        self.errors = 0
+        self.retried = 0
+        self.error_samples: list[str] = []
+        self.latency_ms: dict[str, list[float]] = {"/api/status": [], "/api/camera.png": []}
+
+    def error(self, what: str) -> None:
+        self.errors += 1
+        if len(self.error_samples) < 10:
+            self.error_samples.append(what)
+
+
+async def get(client, path: str, tally: Tally) -> None:
+    t0 = time.perf_counter()
+    try:
+        try:
+            r = await client.get(path)
+        except httpx.RemoteProtocolError:  # a kept-alive connection the server closed as we reused it:
+            tally.retried += 1             # a browser retries such a GET once, and so do we (counted)
+            r = await client.get(path)
+        if r.status_code != 200:
+            tally.error(f"{path}: {r.status_code} {r.text[:120]}")
+        elif path.startswith("/api/camera.png") and not r.content.startswith(b"\x89PNG"):
+            tally.error(f"{path}: not a PNG")
+    except Exception as exc:  # noqa: BLE001 - every failure counts as an error
+        tally.error(f"{path}: {type(exc).__name__}: {exc}")
+        return
+    finally:
+        tally.requests += 1
+    tally.latency_ms[path.split("?")[0]].append((time.perf_counter() - t0) * 1e3)
+
+
+async def viewer(url: str, end: float, status_hz: float, max_requests: int, tally: Tally) -> None:
+    """One dashboard page: an event stream, a camera fetch per new snapshot, status polls."""
+    limits = httpx.Limits(max_connections=6, max_keepalive_connections=6)  # as a browser, per host
+    async with httpx.AsyncClient(base_url=url, timeout=httpx.Timeout(10.0, read=30.0), limits=limits) as client:
+        sent = [0]
+        camera_busy = [False]
+
+        async def camera(version: str) -> None:
+            camera_busy[0] = True
+            try:
+                await get(client, f"/api/camera.png?v={version}", tally)
+            finally:
+                camera_busy[0] = False
+
+        async def stream() -> None:
+            tasks = set()
+            try:
+                async with client.stream("GET", "/api/stream?interval=0.2") as r:
+                    if r.status_code != 200:
+                        tally.error(f"/api/stream: {r.status_code}")
+                        return
+                    async for line in r.aiter_lines():
+                        if time.monotonic() >= end:
+                            return
+                        if line.startswith("id: "):
+                            tally.sse_events += 1
+                            if not camera_busy[0] and sent[0] < max_requests:
+                                sent[0] += 1
+                                t = asyncio.create_task(camera(line[4:]))
+                                tasks.add(t)
+                                t.add_done_callback(tasks.discard)
+                if time.monotonic() < end - 1.0:
+                    tally.error("/api/stream ended before the window did")
+            except Exception as exc:  # noqa: BLE001
+                tally.error(f"/api/stream: {type(exc).__name__}: {exc}")
+            finally:
+                for t in list(tasks):
+                    await t
+
+        async def poll() -> None:
+            period = 1.0 / status_hz
+            nxt = time.monotonic()
+            while time.monotonic() < end and sent[0] < max_requests:
+                sent[0] += 1
+                await get(client, "/api/status", tally)
+                nxt += period
+                await asyncio.sleep(max(0.0, nxt - time.monotonic()))
+
+        s = asyncio.create_task(stream())
+        await poll()
+        await asyncio.wait_for(s, timeout=max(1.0, end - time.monotonic() + 15.0))
+
+
+def viser_client(url: str, end: float, tally: Tally) -> None:
+    import viser
+    from websockets.sync.client import connect
+
+    from bench_serve import camera_hello
+
+    try:
+        with connect(url.replace("http://", "ws://"), subprotocols=[f"viser-v{viser.__version__}"],
+                     max_size=None) as ws:
+            ws.send(camera_hello())
+            while time.monotonic() < end:
+                try:
+                    ws.recv(timeout=0.5)
+                    tally.viser_messages += 1
+                except TimeoutError:
+                    continue
+    except Exception as exc:  # noqa: BLE001
+        tally.error(f"viser: {type(exc).__name__}: {exc}")
+
+
+def steps(url: str) -> tuple[float, int]:
+    r = httpx.get(url + "api/status", timeout=10.0)
+    r.raise_for_status()
+    return time.perf_counter(), int(r.json()["steps"])
+
+
+def window(url: str, pid: int, seconds: float, samples: list[tuple[float, float]]) -> float:
+    """steps/s over ``seconds`` of nothing but memory samples (one a second)."""
+    t0, s0 = steps(url)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        samples.append((time.monotonic(), rss_mb(pid)))
+        time.sleep(min(1.0, max(0.0, end - time.monotonic())))
+    t1, s1 = steps(url)
+    return (s1 - s0) / (t1 - t0)
+
+
+def load_window(url: str, viser_url: str, pid: int, args, samples: list, tally: Tally) -> float:
+    end_mono = time.monotonic() + args.seconds
+    threads = [threading.Thread(target=viser_client, args=(viser_url, end_mono, tally), daemon=True)
+               for _ in range(args.viser_clients)]
+
+    async def everyone():
+        return await asyncio.gather(*(viewer(url, end_mono, args.status_hz, args.max_requests, tally)
+                                      for _ in range(args.viewers)), return_exceptions=True)
+
+    result: list = []
+    runner = threading.Thread(target=lambda: result.extend(asyncio.run(everyone())), daemon=True)
+    t0, s0 = steps(url)
+    runner.start()
+    for t in threads:
+        t.start()
+    while time.monotonic() < end_mono:
+        samples.append((time.monotonic(), rss_mb(pid)))
+        time.sleep(min(1.0, max(0.0, end_mono - time.monotonic())))
+    t1, s1 = steps(url)
+    runner.join(60)
+    for t in threads:
+        t.join(5)
+    for r in result:
+        if isinstance(r, BaseException):
+            tally.error(f"viewer: {type(r).__name__}: {r}")
+    return (s1 - s0) / (t1 - t0)
+
+
+def pct(xs: list[float], p: float) -> float:
+    if not xs:
+        return float("nan")
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(round(p / 100 * (len(xs) - 1))))]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--viewers", type=int, default=50)
+    ap.add_argument("--seconds", type=float, default=60.0, help="the load window")
+    ap.add_argument("--baseline", type=float, default=20.0, help="each idle window (before and after)")
+    ap.add_argument("--warmup", type=float, default=8.0)
+    ap.add_argument("--fields", type=int, default=2048)
+    ap.add_argument("--status-hz", type=float, default=1.0, help="status polls per viewer per second")
+    ap.add_argument("--max-requests", type=int, default=2000, help="requests per viewer at most")
+    ap.add_argument("--viser-clients", type=int, default=0, help="viser websocket clients besides the viewers")
+    ap.add_argument("--pin", action="store_true",
+                    help="server on CPU 0, these viewers on the other CPUs: the viewers' own work (on a class's own"
+                         " machines in real life) then does not take the server's core")
+    args = ap.parse_args()
+    here = os.path.dirname(os.path.abspath(__file__))
+    os.chdir(os.path.dirname(here))
+    sys.path.insert(0, here)
+    print(f"bench_viewers machine cpus={os.cpu_count()} load1={os.getloadavg()[0]:.2f} pin={args.pin}", flush=True)
+    server_cpus = None
+    if args.pin:
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) < 2:
+            ap.error("--pin needs at least 2 CPUs")
+        server_cpus = {cpus[0]}
+        os.sched_setaffinity(0, set(cpus[1:]))
+    proc, url, viser_url, lines = start_serve(args.fields, server_cpus)
+    tally = Tally()
+    idle_samples: list = []
+    load_samples: list = []
+    try:
+        time.sleep(args.warmup)
+        th0 = thread_cpu(proc.pid)
+        before = window(url, proc.pid, args.baseline, idle_samples)
+        th1 = thread_cpu(proc.pid)
+        print(f"bench_viewers idle window=before seconds={args.baseline:g} steps_per_s={before:.0f} "
+              f"rss_mb={rss_mb(proc.pid):.0f}", flush=True)
+        print(f"bench_viewers threads window=before cores: {cpu_delta(th0, th1, args.baseline)}", flush=True)
+        cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+        loaded = load_window(url, viser_url, proc.pid, args, load_samples, tally)
+        cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+        th2 = thread_cpu(proc.pid)
+        print(f"bench_viewers load viewers={args.viewers} viser_clients={args.viser_clients} seconds={args.seconds:g} "
+              f"steps_per_s={loaded:.0f} requests={tally.requests} sse_events={tally.sse_events} "
+              f"viser_messages={tally.viser_messages} errors={tally.errors} retried={tally.retried}", flush=True)
+        print(f"bench_viewers threads window=load cores: {cpu_delta(th1, th2, args.seconds)}", flush=True)
+        after = window(url, proc.pid, args.baseline, idle_samples)
+        th3 = thread_cpu(proc.pid)
+        print(f"bench_viewers idle window=after seconds={args.baseline:g} steps_per_s={after:.0f} "
+              f"rss_mb={rss_mb(proc.pid):.0f}", flush=True)
+        print(f"bench_viewers threads window=after cores: {cpu_delta(th2, th3, args.baseline)}", flush=True)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    rss = [m for _, m in load_samples]
+    half = len(rss) // 2
+    print(f"bench_viewers memory rss_mb_start={rss[0]:.0f} rss_mb_max={max(rss):.0f} rss_mb_end={rss[-1]:.0f} "
+          f"rss_mb_first_half_max={max(rss[:half] or rss):.0f} rss_mb_second_half_max={max(rss[half:]):.0f} "
+          f"idle_rss_mb_max={max(m for _, m in idle_samples):.0f}", flush=True)
+    for name, xs in tally.latency_ms.items():
+        print(f"bench_viewers latency endpoint={name} n={len(xs)} p50_ms={pct(xs, 50):.1f} p95_ms={pct(xs, 95):.1f} "
+              f"max_ms={max(xs, default=float('nan')):.1f}", flush=True)
+    idle = (before + after) / 2
+    print(f"bench_viewers throughput idle_steps_per_s={idle:.0f} load_steps_per_s={loaded:.0f} "
+          f"ratio={loaded / idle:.3f} (target >= 0.80)", flush=True)
+    print(f"bench_viewers client cpu_s={cpu1.ru_utime + cpu1.ru_stime - cpu0.ru_utime - cpu0.ru_stime:.1f} "
+          f"over {args.seconds:g} s", flush=True)
+    print(f"bench_viewers machine cpus={os.cpu_count()} load1={os.getloadavg()[0]:.2f}", flush=True)
+    bad = [line for line in lines if "Traceback" in line or "error" in line.lower()]
+    for line in bad[:10]:
+        print(f"bench_viewers server said: {line.rstrip()}", flush=True)
+    for e in tally.error_samples:
+        print(f"bench_viewers error: {e}", flush=True)
+    return 1 if tally.errors or bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
