@@ -20,11 +20,22 @@ from .worker import TrainingWorker
 
 class Services:
     def __init__(self, settings: ServeSettings | None = None, train: TrainSettings | None = None,
-                 params: Params | None = None):
+                 params: Params | None = None, session=None):
+        """``session``: one to continue (resumed from a checkpoint) instead of a new one."""
         self.settings = settings or ServeSettings()
         self.params = params or Params()
-        self.worker = TrainingWorker(train or TrainSettings(), self.params, snapshot_hz=self.settings.snapshot_hz,
-                                     watch_hz=self.settings.watch_hz, step_budget_s=self.settings.step_budget_s)
+        s = self.settings
+        checkpoints = None
+        if s.run_dir and s.checkpoint_interval_s > 0:
+            from .checkpoints import ServeCheckpoints
+
+            checkpoints = ServeCheckpoints(s.run_dir, s.checkpoint_interval_s)
+            if session is not None:
+                checkpoints.adopt(session)
+        self.checkpoints = checkpoints
+        self.worker = TrainingWorker(train or TrainSettings(), self.params, snapshot_hz=s.snapshot_hz,
+                                     watch_hz=s.watch_hz, step_budget_s=s.step_budget_s, session=session,
+                                     checkpoints=checkpoints)
         self.streams = StreamSlots(self.settings.max_streams)
         self.bell = SnapshotBell()  # rung with every snapshot: the event streams wait on it
         self.worker.on_snapshot(self.bell.ring)

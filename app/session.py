@@ -194,11 +194,13 @@ class PolicyPlayer:
 class Session:
     """The learner, the optional watch-mode player, field 0's trail, and the settings."""
 
-    def __init__(self, settings: TrainSettings | None = None, params: Params | None = None):
+    def __init__(self, settings: TrainSettings | None = None, params: Params | None = None,
+                 trainer: Trainer | None = None, uploaded_q: np.ndarray | None = None):
+        """``trainer``: one to continue (a resumed checkpoint), built for ``train_config(settings)``."""
         self.params = params or Params()
         self.settings = settings or TrainSettings()
-        self.uploaded_q: np.ndarray | None = None
-        self.trainer = Trainer(train_config(self.settings), self.params)
+        self.uploaded_q = uploaded_q
+        self.trainer = trainer if trainer is not None else Trainer(train_config(self.settings), self.params)
         self.player: PolicyPlayer | None = None
         self.tick = 0  # time steps (33 ms frames) of the driver shown; one per step()
         self.trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_LENGTH)

@@ -103,6 +103,10 @@ class ServeSettings(BaseModel):
     "Event streams open at once; one more is refused (429)."
     stream_max_s: float = Field(600.0, gt=0.0, le=86_400.0)
     "An event stream ends after this long; the browser's EventSource reconnects at once."
+    run_dir: str | None = None
+    "Folder of the run's checkpoints (app/checkpoints.py); None: no checkpoints (``serve`` passes runs/serve)."
+    checkpoint_interval_s: float = Field(60.0, ge=0.0, le=86_400.0)
+    "A checkpoint this often while something changes, and on the way out (0: never)."
     autostart: bool = True
     "Start training as soon as the servers are up."
     viser: bool = True

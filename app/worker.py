@@ -48,8 +48,13 @@ MAX_PENDING_COMMANDS = 32
 
 class TrainingWorker:
     def __init__(self, settings: TrainSettings | None = None, params=None, snapshot_hz: float = 5.0,
-                 watch_hz: float = 30.0, step_budget_s: float | None = 10.0):
-        self.session = Session(settings or TrainSettings(), params)
+                 watch_hz: float = 30.0, step_budget_s: float | None = 10.0, session: Session | None = None,
+                 checkpoints=None):
+        """``session``: one to drive (a resumed one) instead of a new one from ``settings``;
+        ``checkpoints``: an app.checkpoints.ServeCheckpoints to save to."""
+        self.session = session if session is not None else Session(settings or TrainSettings(), params)
+        self.checkpoints = checkpoints
+        self.checkpoint_error: str | None = None
         self.snapshot_period = 1.0 / snapshot_hz
         self.watch_period = 1.0 / watch_hz
         self.step_budget_s = step_budget_s
@@ -188,6 +193,7 @@ class TrainingWorker:
         while not self._stop:
             self._wake.clear()
             self._drain()
+            self._maybe_checkpoint()
             if self.run_state != "running":
                 self._wake.wait(0.25)
             elif self.session.settings.mode == "fast":
@@ -195,7 +201,26 @@ class TrainingWorker:
             else:
                 self._run_watch()
         self._drain()
+        self._maybe_checkpoint(final=True)
 
+    def _maybe_checkpoint(self, final: bool = False) -> None:
+        """Save a checkpoint if one is due (or on the way out, if anything changed). A
+        failure (disk full, no permission) is reported in the status and tried again at
+        the next interval; training goes on."""
+        ck = self.checkpoints
+        if ck is None or not (ck.due(self.session) or final and ck.key(self.session) != ck.last_key):
+            return
+        try:
+            path = ck.save(self.session)
+        except (OSError, ValueError) as exc:
+            ck.saved_at = time.monotonic()  # not again before the next interval
+            self.checkpoint_error = f"checkpoint failed: {type(exc).__name__}: {exc}"
+            self._message = self.checkpoint_error
+            print(f"lemsoccer serve: {self.checkpoint_error}", flush=True)
+            return
+        if self.checkpoint_error is not None:
+            self.checkpoint_error = None
+            self._message = f"checkpoint written again: {path}"
     def _run_fast(self) -> None:
         """Train flat out for one snapshot period or until a command waits."""
         deadline = time.perf_counter() + self.snapshot_period

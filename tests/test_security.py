@@ -1,7 +1,9 @@
 """Exposed mode: with a token, every route that changes something refuses a missing or
 wrong one (the routes are read off the app, so a new one cannot slip through), watching
 stays open, serve refuses to bind another address without a token, the viser panel is
-view only when exposed, and the Docker image stops without its token."""
+view only when exposed, and the Docker image stops without its token. What a client can
+make the server hold is capped. And availability: a serve that is stopped, killed or
+restarted continues from its last checkpoint (app/checkpoints.py)."""
 from __future__ import annotations
 
 import json
@@ -277,3 +279,131 @@ def test_what_a_client_can_make_the_server_hold_is_bounded():
     again = player._take_start()  # start MAX_STARTS + 1 is the first once more
     assert len(player.starts[2]) == MAX_STARTS
     np.testing.assert_array_equal(again[0], first_start[0])
+
+
+# ------------------------------------------------------------ restarts keep the run
+# (availability: a serve that is stopped, killed or restarted continues from its last
+# checkpoint; app/checkpoints.py)
+
+def serve_on(run_dir, *args):
+    """A real ``lemsoccer serve`` on loopback (no viser) for the run folder; (proc, url, lines)."""
+    env = {**{k: v for k, v in os.environ.items() if k != "LEMSOCCER_TOKEN"}, "LEMSOCCER_VISER": "0"}
+    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", "0", "--viser-port", "0",
+                             "--run-dir", str(run_dir), *args], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    lines: list[str] = []
+    for line in proc.stdout:
+        lines.append(line)
+        m = re.search(r"dashboard (http://\S+/)", line)
+        if m:
+            return proc, m.group(1), lines
+    proc.wait(10)
+    pytest.fail("serve did not start:\n" + "".join(lines))
+
+
+def stop(proc, lines, sig=None):
+    import signal
+
+    proc.send_signal(sig or signal.SIGINT)
+    out, _ = proc.communicate(timeout=30)
+    lines.append(out)
+    return proc.returncode
+
+
+def newest_checkpoint(run_dir):
+    from core.checkpoint_files import list_checkpoints, read_checkpoint
+
+    step, path = list_checkpoints(str(run_dir / "checkpoints"))[0]
+    arrays, meta = read_checkpoint(path)
+    return step, arrays["q"]
+
+
+def wait_steps(url, n, timeout=30):
+    import httpx
+
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        s = httpx.get(url + "api/status", timeout=10).json()
+        if s["steps"] >= n:
+            return s
+        time.sleep(0.2)
+    pytest.fail(f"fewer than {n} steps in {timeout} s")
+
+
+def test_a_restarted_serve_continues_from_its_last_checkpoint(tmp_path):
+    import signal
+
+    import httpx
+
+    run = tmp_path / "run"
+    proc, url, lines = serve_on(run, "--fields", "16", "--checkpoint-every-s", "0.5")
+    wait_steps(url, 20_000)
+    assert httpx.put(url + "api/settings", json={"alpha": 0.1, "mode": "watch"}).status_code == 200
+    time.sleep(1.0)
+    assert stop(proc, lines) == 0, "".join(lines)
+    step, q = newest_checkpoint(run)  # the one written on the way out
+    assert step >= 20_000
+    proc, url, lines = serve_on(run, "--paused", "--checkpoint-every-s", "0.5")
+    try:
+        s = httpx.get(url + "api/status").json()
+        assert s["steps"] == step and s["run_state"] == "idle"
+        assert s["settings"]["alpha"] == 0.1 and s["settings"]["mode"] == "watch" and s["settings"]["fields"] == 16
+        np.testing.assert_array_equal(load_qtable_bytes(httpx.get(url + "api/qtable.npz").content), q)
+        assert any("resuming from" in line for line in lines)
+        httpx.post(url + "api/control/start")
+        wait_steps(url, step + 30)  # and it trains on from there
+        time.sleep(1.0)
+    finally:
+        stop(proc, lines, signal.SIGKILL)  # killed: no checkpoint on the way out, the periodic ones stay
+    killed_step, _ = newest_checkpoint(run)
+    assert killed_step > step
+    res = serve("--run-dir", str(run), "--seed", "5")  # another experiment: refused, and says how
+    assert res.returncode == 2 and "--fresh" in res.stderr and "seed 0" in res.stderr
+    proc, url, lines = serve_on(run, "--paused", "--fresh")
+    try:
+        assert httpx.get(url + "api/status").json()["steps"] == 0
+        assert any(p.name.startswith("checkpoints-") for p in run.iterdir())  # put aside, not deleted
+    finally:
+        stop(proc, lines)
+
+
+def test_resume_in_process_settings_uploads_and_new_experiments(tmp_path):
+    from app.checkpoints import SETTINGS_FILE, resume
+    from app.commands.serve import open_run
+    from core.checkpoint_files import list_checkpoints
+    from core.params import Params
+
+    run = str(tmp_path / "run")
+    serve = ServeSettings(viser=False, autostart=False, run_dir=run, checkpoint_interval_s=3600)
+    services = Services(serve, TrainSettings(fields=8, dt=100))
+    table = np.random.default_rng(3).random((S.N_STATES, 9))
+    with TestClient(create_app(services=services)) as c:
+        for _ in range(3):
+            c.post("/api/control/step", params={"unit": "attempt"})
+        assert c.put("/api/qtable", content=qtable_npz_bytes(table)).status_code == 200
+        assert c.put("/api/settings", json={"mode": "watch", "policy": "uploaded"}).status_code == 200
+        steps = c.get("/api/status").json()["learner"]["steps"]
+    found = resume(run, Params())
+    assert found.trainer.primitives == steps and found.settings.policy == "uploaded"
+    np.testing.assert_array_equal(found.uploaded_q, table)
+    np.testing.assert_array_equal(found.trainer.q, table)
+
+    # a reset: the new experiment's step-0 checkpoint replaces the old run's (larger steps)
+    session = open_run(run, {}, False, Params())
+    services = Services(serve, session=session)
+    with TestClient(create_app(services=services)) as c:
+        assert c.get("/api/status").json()["driver"] == "uploaded"
+        c.post("/api/control/reset")
+        time.sleep(0.5)
+    assert [s for s, _ in list_checkpoints(str(tmp_path / "run" / "checkpoints"))] == [0]
+    assert resume(run, Params()).trainer.primitives == 0
+
+    # damaged newest file: passed over (and set aside); serve.json not matching: the checkpoint's own config
+    ck = tmp_path / "run" / "checkpoints"
+    newest = sorted(ck.glob("ckpt-*.npz"))[-1]
+    (ck / "ckpt-999999999999999.npz").write_bytes(newest.read_bytes()[:1000])
+    (tmp_path / "run" / SETTINGS_FILE).write_text("{not json")
+    found = resume(run, Params())
+    assert found.refused and "999999999999999" in found.refused[0][0]
+    assert (ck / "ckpt-999999999999999.npz.refused").exists()
+    assert found.settings.mode == "fast"  # from the config: serve.json was unreadable
