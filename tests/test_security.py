@@ -204,16 +204,17 @@ def test_serve_refuses_a_weak_token():
 
 def test_docker_image_stops_without_its_token():
     text = (ROOT / "Dockerfile").read_text()
-    cmd = json.loads(re.search(r"^CMD (\[.*\])$", text, re.M).group(1))
-    assert cmd[:2] == ["sh", "-c"] and "exec lemsoccer serve --host 0.0.0.0" in cmd[2]
+    entry = json.loads(re.search(r"^ENTRYPOINT (\[.*\])$", text, re.M).group(1))
+    assert entry[:2] == ["sh", "-c"] and "exec lemsoccer serve --host 0.0.0.0" in entry[2]
     env = {k: v for k, v in os.environ.items() if k != "LEMSOCCER_TOKEN"}
-    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=10)
+    res = subprocess.run(entry, env=env, capture_output=True, text=True, timeout=10)
     assert res.returncode == 2
     assert "docker run -e LEMSOCCER_TOKEN" in res.stderr and "token" in res.stderr
-    # with a token the check passes on to the server (here a stand-in that only reports its arguments)
-    fake = cmd[2].replace("exec lemsoccer serve", "echo serve")
-    res = subprocess.run(["sh", "-c", fake], env={**env, "LEMSOCCER_TOKEN": TOKEN}, capture_output=True, text=True)
-    assert res.returncode == 0 and res.stdout.strip() == "serve --host 0.0.0.0"
+    # with a token the check passes on to the server (here a stand-in that reports its arguments),
+    # and arguments after the image name reach it
+    fake = [*entry[:2], entry[2].replace("exec lemsoccer serve", "echo serve"), *entry[3:], "--fresh"]
+    res = subprocess.run(fake, env={**env, "LEMSOCCER_TOKEN": TOKEN}, capture_output=True, text=True, timeout=10)
+    assert res.returncode == 0 and res.stdout.strip() == "serve --host 0.0.0.0 --fresh"
 
 
 def viser_labels(services) -> set[str]:
