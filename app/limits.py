@@ -68,12 +68,13 @@ class StreamSlots:
 class SnapshotBell:
     """Wakes the event streams when the worker publishes a snapshot, so that an open
     stream costs nothing between snapshots (instead of each one polling). ``ring`` is
-    called from the worker thread; ``wait`` runs on the server's event loop."""
+    called from the worker thread; ``wait`` runs on the server's event loop. All the
+    streams waiting for one snapshot share one future (no task per stream and snapshot)."""
 
     def __init__(self):
         self.listeners = 0
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._event: asyncio.Event | None = None
+        self._future: asyncio.Future | None = None
 
     def ring(self, _snapshot=None) -> None:
         loop = self._loop
@@ -84,21 +85,20 @@ class SnapshotBell:
                 pass
 
     def _set(self) -> None:
-        event, self._event = self._event, asyncio.Event()
-        if event is not None:
-            event.set()
+        future, self._future = self._future, None
+        if future is not None and not future.done():
+            future.set_result(True)
 
     async def wait(self, timeout: float) -> bool:
         """True when rung, False after ``timeout`` seconds."""
         loop = asyncio.get_running_loop()
         if loop is not self._loop:
-            self._loop, self._event = loop, asyncio.Event()
-        event = self._event
+            self._loop, self._future = loop, None
+        if self._future is None:
+            self._future = loop.create_future()
         self.listeners += 1
         try:
-            await asyncio.wait_for(event.wait(), timeout)
-            return True
-        except asyncio.TimeoutError:
-            return False
+            done, _ = await asyncio.wait((self._future,), timeout=timeout)
+            return bool(done)
         finally:
             self.listeners -= 1

@@ -35,7 +35,7 @@ def bind_socket(host: str, port: int, what: str = "port") -> socket.socket:
         sock.close()
         raise PortInUse(f"{what} {host}:{port} is not available ({exc.strerror or exc}); "
                         f"choose another with --{what.replace(' ', '-')}") from None
-    sock.listen(128)
+    sock.listen(1024)  # a room of pages connecting at once: a full backlog drops SYNs (retried after 1 s)
     sock.set_inheritable(True)
     return sock
 
