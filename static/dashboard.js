@@ -147,11 +147,18 @@ function connectStream() {
 }
 
 // ------------------------------------------------------------------ camera
+// In fast mode at most one frame every 400 ms: field 0 is one of thousands there, and a
+// room of pages asking for every snapshot's frame costs the training (bench_viewers.py).
+const FAST_CAMERA_MS = 400;
 let cameraBusy = false;
 let cameraVersion = -1;
+let cameraAt = 0;
 
 function refreshCamera(version) {
   if (cameraBusy || version === cameraVersion) return;
+  const now = performance.now();
+  if (lastStatus && lastStatus.mode === "fast" && now - cameraAt < FAST_CAMERA_MS) return;
+  cameraAt = now;
   cameraBusy = true;
   const img = $("camera");
   const next = new Image();
@@ -161,7 +168,7 @@ function refreshCamera(version) {
 }
 
 // poll as well, in case the stream is down
-setInterval(() => { if (lastStatus) refreshCamera(lastStatus.version); }, 500);
+setInterval(() => { if (lastStatus) refreshCamera(lastStatus.version); }, FAST_CAMERA_MS + 100);
 
 // ---------------------------------------------------------------- controls
 async function command(name, query = "") {
