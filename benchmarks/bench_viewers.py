@@ -1,16 +1,21 @@
 """A class watching: many live viewers on one ``lemsoccer serve`` (loopback only), for a
 minute, against the same server with nobody watching.
 
-One ``lemsoccer serve --host 127.0.0.1 --port 0 --viser-port 0 --fields F`` trains in
-fast mode. The measurement alternates
+One ``lemsoccer serve --host 127.0.0.1 --port 0 --viser-port 0 --fields F`` (a fresh run folder) trains in
+fast mode, twice, from a fresh start with the same seed:
 
-* **idle** windows (``--baseline`` s, before and after): nobody connected;
-* the **load** window (``--seconds`` s, 60 by default): ``--viewers`` viewers (50), each
-  doing what the dashboard page does: one server-sent-event stream (``/api/stream``),
-  a fetch of ``/api/camera.png`` for every new snapshot the stream announces (skipped
-  while the previous one is in flight, as the page does), and a poll of
+* **watched**: after ``--warmup`` s, ``--viewers`` viewers (50) for ``--seconds`` s (60),
+  each doing what the dashboard page does in fast mode: one server-sent-event stream
+  (``/api/stream?interval=0.2``), a fetch of ``/api/camera.png`` when the stream
+  announces a new snapshot (at most one every ``--camera-every-s``, 0.4 s as the page;
+  skipped while the previous one is in flight, as the page does), and a poll of
   ``/api/status`` ``--status-hz`` times a second. ``--viser-clients N`` adds N viser
-  websocket clients (the 3-D scene of N pages).
+  websocket clients (the 3-D scene of N pages);
+* **idle**: nobody connected, timed over the same steps the watched run made in its
+  window. Training speed changes as the curriculum moves on (a first try compared
+  windows before and after the load in one run: the "after" was a third faster), and
+  a run of a given seed passes through the same states, so equal step ranges compare
+  equal work.
 
 Training speed comes from the status' step counter over each window; memory is the
 server's resident set (``/proc/PID/status`` VmRSS) sampled every second; errors are
@@ -20,10 +25,10 @@ the server on one CPU and the viewers on the others.
 
 Prints machine-readable lines:
 
-    bench_viewers machine cpus=C load1=L
-    bench_viewers idle window=before seconds=S steps_per_s=X rss_mb=M
-    bench_viewers load viewers=V seconds=S steps_per_s=X requests=N sse_events=E viser_messages=W errors=K
-    bench_viewers idle window=after seconds=S steps_per_s=X rss_mb=M
+    bench_viewers machine cpus=C load1=L pin=P uvicorn_http=h11|httptools uvicorn_loop=asyncio|uvloop
+    bench_viewers load viewers=V seconds=S steps=A..B steps_per_s=X requests=N sse_events=E errors=K retried=R
+    bench_viewers threads window=load cores: total=T busiest=trainer,event_loop,...
+    bench_viewers idle steps=A..B steps_per_s=X
     bench_viewers memory rss_mb_start=A rss_mb_max=B rss_mb_end=C rss_mb_first_half_max=D rss_mb_second_half_max=E
     bench_viewers latency endpoint=E n=N p50_ms=A p95_ms=B max_ms=C
     bench_viewers throughput idle_steps_per_s=X load_steps_per_s=Y ratio=R (target >= 0.80)
@@ -36,9 +41,11 @@ import asyncio
 import os
 import re
 import resource
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -51,11 +58,12 @@ def lemsoccer(*args: str) -> list[str]:
     return [sys.executable, "-m", "app.cli", *args]
 
 
-def start_serve(fields: int, cpus: set[int] | None = None):
+def start_serve(fields: int, run_dir: str, cpus: set[int] | None = None):
+    """A fresh serve (its checkpoints in a folder of its own: never an earlier run's)."""
     pin = None if cpus is None else (lambda: os.sched_setaffinity(0, cpus))
     proc = subprocess.Popen(lemsoccer("serve", "--host", HOST, "--port", "0", "--viser-port", "0", "--fields",
-                                      str(fields)), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            preexec_fn=pin)
+                                      str(fields), "--run-dir", run_dir), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, preexec_fn=pin)
     lines: list[str] = []
     deadline = time.time() + 90
     for line in proc.stdout:
@@ -140,12 +148,15 @@ async def get(client, path: str, tally: Tally) -> None:
     tally.latency_ms[path.split("?")[0]].append((time.perf_counter() - t0) * 1e3)
 
 
-async def viewer(url: str, end: float, status_hz: float, max_requests: int, tally: Tally) -> None:
-    """One dashboard page: an event stream, a camera fetch per new snapshot, status polls."""
+async def viewer(url: str, end: float, status_hz: float, max_requests: int, tally: Tally,
+                 camera_every_s: float = 0.0) -> None:
+    """One dashboard page: an event stream, a camera fetch per new snapshot (at most one
+    every ``camera_every_s``), status polls."""
     limits = httpx.Limits(max_connections=6, max_keepalive_connections=6)  # as a browser, per host
     async with httpx.AsyncClient(base_url=url, timeout=httpx.Timeout(10.0, read=30.0), limits=limits) as client:
         sent = [0]
         camera_busy = [False]
+        camera_at = [0.0]
 
         async def camera(version: str) -> None:
             camera_busy[0] = True
@@ -166,7 +177,9 @@ async def viewer(url: str, end: float, status_hz: float, max_requests: int, tall
                             return
                         if line.startswith("id: "):
                             tally.sse_events += 1
-                            if not camera_busy[0] and sent[0] < max_requests:
+                            now = time.monotonic()
+                            if not camera_busy[0] and sent[0] < max_requests and now >= camera_at[0]:
+                                camera_at[0] = now + camera_every_s
                                 sent[0] += 1
                                 t = asyncio.create_task(camera(line[4:]))
                                 tasks.add(t)
@@ -219,24 +232,15 @@ def steps(url: str) -> tuple[float, int]:
     return time.perf_counter(), int(r.json()["steps"])
 
 
-def window(url: str, pid: int, seconds: float, samples: list[tuple[float, float]]) -> float:
-    """steps/s over ``seconds`` of nothing but memory samples (one a second)."""
-    t0, s0 = steps(url)
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        samples.append((time.monotonic(), rss_mb(pid)))
-        time.sleep(min(1.0, max(0.0, end - time.monotonic())))
-    t1, s1 = steps(url)
-    return (s1 - s0) / (t1 - t0)
-
-
-def load_window(url: str, viser_url: str, pid: int, args, samples: list, tally: Tally) -> float:
+def load_window(url: str, viser_url: str, pid: int, args, samples: list, tally: Tally) -> tuple[float, int, int]:
+    """The viewers for ``args.seconds``; returns (seconds, first step, last step)."""
     end_mono = time.monotonic() + args.seconds
     threads = [threading.Thread(target=viser_client, args=(viser_url, end_mono, tally), daemon=True)
                for _ in range(args.viser_clients)]
 
     async def everyone():
-        return await asyncio.gather(*(viewer(url, end_mono, args.status_hz, args.max_requests, tally)
+        return await asyncio.gather(*(viewer(url, end_mono, args.status_hz, args.max_requests, tally,
+                                             args.camera_every_s)
                                       for _ in range(args.viewers)), return_exceptions=True)
 
     result: list = []
@@ -255,7 +259,30 @@ def load_window(url: str, viser_url: str, pid: int, args, samples: list, tally: 
     for r in result:
         if isinstance(r, BaseException):
             tally.error(f"viewer: {type(r).__name__}: {r}")
-    return (s1 - s0) / (t1 - t0)
+    return t1 - t0, s0, s1
+
+
+def idle_over(url: str, pid: int, first: int, last: int, timeout: float, samples: list) -> float:
+    """steps/s of a server nobody watches over the same stretch of training, first..last."""
+    deadline = time.monotonic() + timeout
+    mark = None
+    while time.monotonic() < deadline:
+        t, n = steps(url)
+        samples.append((time.monotonic(), rss_mb(pid)))
+        if mark is None and n >= first:
+            mark = (t, n)
+        if mark is not None and n >= last:
+            return (n - mark[1]) / (t - mark[0])
+        time.sleep(0.2)
+    raise RuntimeError(f"the idle server did not reach step {last:,} in {timeout:.0f} s")
+
+
+def stop_serve(proc) -> None:
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
 
 
 def pct(xs: list[float], p: float) -> float:
@@ -269,10 +296,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--viewers", type=int, default=50)
     ap.add_argument("--seconds", type=float, default=60.0, help="the load window")
-    ap.add_argument("--baseline", type=float, default=20.0, help="each idle window (before and after)")
-    ap.add_argument("--warmup", type=float, default=8.0)
+    ap.add_argument("--warmup", type=float, default=8.0, help="seconds of training before the window")
     ap.add_argument("--fields", type=int, default=2048)
     ap.add_argument("--status-hz", type=float, default=1.0, help="status polls per viewer per second")
+    ap.add_argument("--camera-every-s", type=float, default=0.4,
+                    help="a viewer's camera fetches at least this far apart (0.4: as the page in fast mode;"
+                         " 0: every new snapshot)")
     ap.add_argument("--max-requests", type=int, default=2000, help="requests per viewer at most")
     ap.add_argument("--viser-clients", type=int, default=0, help="viser websocket clients besides the viewers")
     ap.add_argument("--pin", action="store_true",
@@ -282,7 +311,12 @@ def main() -> int:
     here = os.path.dirname(os.path.abspath(__file__))
     os.chdir(os.path.dirname(here))
     sys.path.insert(0, here)
-    print(f"bench_viewers machine cpus={os.cpu_count()} load1={os.getloadavg()[0]:.2f} pin={args.pin}", flush=True)
+    import importlib.util
+
+    http = "httptools" if importlib.util.find_spec("httptools") else "h11"  # what uvicorn's "auto" takes
+    loop = "uvloop" if importlib.util.find_spec("uvloop") else "asyncio"
+    print(f"bench_viewers machine cpus={os.cpu_count()} load1={os.getloadavg()[0]:.2f} pin={args.pin} "
+          f"uvicorn_http={http} uvicorn_loop={loop}", flush=True)
     server_cpus = None
     if args.pin:
         cpus = sorted(os.sched_getaffinity(0))
@@ -290,37 +324,48 @@ def main() -> int:
             ap.error("--pin needs at least 2 CPUs")
         server_cpus = {cpus[0]}
         os.sched_setaffinity(0, set(cpus[1:]))
-    proc, url, viser_url, lines = start_serve(args.fields, server_cpus)
     tally = Tally()
-    idle_samples: list = []
     load_samples: list = []
+    idle_samples: list = []
+    lines: list[str] = []
+
+    # 1. watched: the viewers for the window, after a warm-up
+    run_dir = tempfile.mkdtemp(prefix="bench-viewers-")
+    proc, url, viser_url, lines_load = start_serve(args.fields, run_dir, server_cpus)
     try:
         time.sleep(args.warmup)
         th0 = thread_cpu(proc.pid)
-        before = window(url, proc.pid, args.baseline, idle_samples)
-        th1 = thread_cpu(proc.pid)
-        print(f"bench_viewers idle window=before seconds={args.baseline:g} steps_per_s={before:.0f} "
-              f"rss_mb={rss_mb(proc.pid):.0f}", flush=True)
-        print(f"bench_viewers threads window=before cores: {cpu_delta(th0, th1, args.baseline)}", flush=True)
         cpu0 = resource.getrusage(resource.RUSAGE_SELF)
-        loaded = load_window(url, viser_url, proc.pid, args, load_samples, tally)
+        seconds, first, last = load_window(url, viser_url, proc.pid, args, load_samples, tally)
         cpu1 = resource.getrusage(resource.RUSAGE_SELF)
-        th2 = thread_cpu(proc.pid)
-        print(f"bench_viewers load viewers={args.viewers} viser_clients={args.viser_clients} seconds={args.seconds:g} "
-              f"steps_per_s={loaded:.0f} requests={tally.requests} sse_events={tally.sse_events} "
-              f"viser_messages={tally.viser_messages} errors={tally.errors} retried={tally.retried}", flush=True)
-        print(f"bench_viewers threads window=load cores: {cpu_delta(th1, th2, args.seconds)}", flush=True)
-        after = window(url, proc.pid, args.baseline, idle_samples)
-        th3 = thread_cpu(proc.pid)
-        print(f"bench_viewers idle window=after seconds={args.baseline:g} steps_per_s={after:.0f} "
-              f"rss_mb={rss_mb(proc.pid):.0f}", flush=True)
-        print(f"bench_viewers threads window=after cores: {cpu_delta(th2, th3, args.baseline)}", flush=True)
+        th1 = thread_cpu(proc.pid)
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_serve(proc)
+        shutil.rmtree(run_dir, ignore_errors=True)
+    loaded = (last - first) / seconds
+    lines += lines_load
+    print(f"bench_viewers load viewers={args.viewers} viser_clients={args.viser_clients} seconds={seconds:.1f} "
+          f"steps={first}..{last} steps_per_s={loaded:.0f} requests={tally.requests} sse_events={tally.sse_events} "
+          f"viser_messages={tally.viser_messages} errors={tally.errors} retried={tally.retried}", flush=True)
+    print(f"bench_viewers threads window=load cores: {cpu_delta(th0, th1, seconds)}", flush=True)
+
+    # 2. nobody watching: a fresh server of the same seed over the same steps (training speed
+    #    changes as the curriculum moves on, so the same stretch of training is compared)
+    run_dir = tempfile.mkdtemp(prefix="bench-viewers-")
+    proc, url, _, lines_idle = start_serve(args.fields, run_dir, server_cpus)
+    try:
+        th2 = thread_cpu(proc.pid)
+        t2 = time.perf_counter()
+        idle = idle_over(url, proc.pid, first, last, 3 * (args.warmup + seconds) + 60, idle_samples)
+        th3 = thread_cpu(proc.pid)
+        t3 = time.perf_counter()
+    finally:
+        stop_serve(proc)
+        shutil.rmtree(run_dir, ignore_errors=True)
+    lines += lines_idle
+    print(f"bench_viewers idle steps={first}..{last} steps_per_s={idle:.0f}", flush=True)
+    print(f"bench_viewers threads window=idle cores: {cpu_delta(th2, th3, t3 - t2)}", flush=True)
+
     rss = [m for _, m in load_samples]
     half = len(rss) // 2
     print(f"bench_viewers memory rss_mb_start={rss[0]:.0f} rss_mb_max={max(rss):.0f} rss_mb_end={rss[-1]:.0f} "
@@ -329,11 +374,10 @@ def main() -> int:
     for name, xs in tally.latency_ms.items():
         print(f"bench_viewers latency endpoint={name} n={len(xs)} p50_ms={pct(xs, 50):.1f} p95_ms={pct(xs, 95):.1f} "
               f"max_ms={max(xs, default=float('nan')):.1f}", flush=True)
-    idle = (before + after) / 2
     print(f"bench_viewers throughput idle_steps_per_s={idle:.0f} load_steps_per_s={loaded:.0f} "
           f"ratio={loaded / idle:.3f} (target >= 0.80)", flush=True)
     print(f"bench_viewers client cpu_s={cpu1.ru_utime + cpu1.ru_stime - cpu0.ru_utime - cpu0.ru_stime:.1f} "
-          f"over {args.seconds:g} s", flush=True)
+          f"over {seconds:.0f} s", flush=True)
     print(f"bench_viewers machine cpus={os.cpu_count()} load1={os.getloadavg()[0]:.2f}", flush=True)
     bad = [line for line in lines if "Traceback" in line or "error" in line.lower()]
     for line in bad[:10]:
