@@ -23,6 +23,9 @@ RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml
         > /tmp/requirements.txt \
     && pip install -r /tmp/requirements.txt \
     && rm /tmp/requirements.txt
+# uvicorn's C HTTP parser and event loop, which it takes when installed: the server shares the
+# trainer's GIL, and with them a room of 50 pages costs the training less (benchmarks/bench_viewers.py)
+RUN pip install "httptools>=0.6,<1" "uvloop>=0.19,<1"
 
 # Then the source; an editable install keeps static/ next to app/, where the server looks.
 COPY README.md ./
