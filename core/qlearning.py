@@ -145,13 +145,18 @@ def atomic_write(path: str, data: bytes, prefix: str = ".tmp-") -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    fsync_folder(folder)
+
+
+def fsync_folder(folder: str) -> None:
+    """fsync a folder so a rename or append in it survives a crash (best effort)."""
     try:
-        dfd = os.open(folder, os.O_RDONLY)
+        fd = os.open(folder, os.O_RDONLY)
     except OSError:
         return
     try:
-        os.fsync(dfd)
+        os.fsync(fd)
     except OSError:
         pass
     finally:
-        os.close(dfd)
+        os.close(fd)

@@ -42,6 +42,8 @@ from typing import Callable
 
 import numpy as np
 
+from .qlearning import fsync_folder
+
 BASE_COLUMNS = ["task_id", "experiment", "seed", "status", "error", "wall_s", "finished_utc", "host", "engine",
                 "package_version", "git_commit", "config"]
 PARAM_PREFIX = "param_"
@@ -474,7 +476,7 @@ class TaskStore:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, self.path)
-        _fsync_dir(folder)
+        fsync_folder(folder)
 
 
 def _cell(v) -> str:
@@ -490,17 +492,6 @@ def _ordered_header(cols: list[str]) -> list[str]:
     return ["task_id", "experiment", "seed"] + params + [c for c in base if c not in ("task_id", "experiment", "seed")] + rest
 
 
-def _fsync_dir(folder: str) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def atomic_write_text(path: str, text: str) -> None:
