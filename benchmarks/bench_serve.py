@@ -57,7 +57,9 @@ def headless(fields: int, workers: int, steps: int) -> float | None:
 
 
 def start_serve(fields: int, env=None):
-    proc = subprocess.Popen(lemsoccer("serve", "--port", "0", "--viser-port", "0", "--fields", str(fields)),
+    run_dir = tempfile.mkdtemp(prefix="bench-serve-")  # a fresh run each time: nothing resumed
+    proc = subprocess.Popen(lemsoccer("serve", "--port", "0", "--viser-port", "0", "--fields", str(fields),
+                                      "--run-dir", run_dir),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     deadline = time.time() + 60
     for line in proc.stdout:

@@ -67,7 +67,11 @@ def run_local(tasks: list[Task], on_result, workers: int) -> None:
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
     os.environ.update(_ONE_THREAD)  # inherited by the spawned workers
     try:
+        idle_pools = 0
         while queue:
+            idle_pools += 1
+            if idle_pools > 5:
+                raise RuntimeError("the process pool broke five times in a row without finishing a task")
             pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
             running: dict = {}
             broken = False
@@ -75,7 +79,11 @@ def run_local(tasks: list[Task], on_result, workers: int) -> None:
                 while queue or running:
                     while queue and len(running) < 2 * workers and not broken:
                         task = queue.popleft()
-                        running[pool.submit(run_task, task)] = task
+                        try:
+                            running[pool.submit(run_task, task)] = task
+                        except BrokenProcessPool:  # a worker died before any future told us
+                            queue.appendleft(task)
+                            broken = True
                     if not running:
                         break
                     finished, _ = wait(running, return_when=FIRST_COMPLETED)
@@ -90,6 +98,7 @@ def run_local(tasks: list[Task], on_result, workers: int) -> None:
                                 queue.appendleft(task)
                                 continue
                             row = _died_row(task, exc)
+                        idle_pools = 0
                         on_result(task, row)
                     if broken and not running:
                         break  # a fresh pool for what is left

@@ -2,10 +2,13 @@
 in headless Chromium (Debian's, software WebGL). It shows the 3-D scene (a canvas in
 the viser iframe) and the camera image; pause and step move the tick by exactly one; a
 setting changes through the form; the Q-table downloads and loads with numpy; a
-screenshot mid-training goes to docs/dashboard.png; Ctrl-C stops everything cleanly."""
+screenshot mid-training is taken (into the test's folder, or to the path in
+LEMSOCCER_SCREENSHOT, e.g. docs/dashboard.png to refresh the README's); Ctrl-C stops
+everything cleanly. serve runs in a folder of its own, so no earlier run is resumed."""
 from __future__ import annotations
 
 import importlib.util
+import os
 import re
 import signal
 import subprocess
@@ -19,7 +22,6 @@ import pytest
 
 CHROMIUM = Path("/usr/bin/chromium")
 ROOT = Path(__file__).resolve().parents[1]
-SCREENSHOT = ROOT / "docs" / "dashboard.png"
 
 pytestmark = [
     pytest.mark.browser,
@@ -35,9 +37,10 @@ BROWSER_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-backgr
 
 
 @pytest.fixture(scope="module")
-def serve():
+def serve(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("serve-run")
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", "0", "--viser-port", "0",
-                             "--fields", "1024"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             "--fields", "1024", "--run-dir", str(run_dir)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     lines: list[str] = []
     url = None
@@ -146,8 +149,10 @@ def test_dashboard_end_to_end(serve, tmp_path):
         time.sleep(0.5)  # the viser frame of the same snapshot
         page.click("#btn-resume")  # and take the picture at once, before the robot has turned away
         expect(page.locator("#s-run")).to_have_text("running", timeout=10_000)
-        SCREENSHOT.parent.mkdir(exist_ok=True)
-        page.screenshot(path=str(SCREENSHOT))
+        shot = Path(os.environ.get("LEMSOCCER_SCREENSHOT") or tmp_path / "dashboard.png")
+        shot.parent.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(shot))
+        assert shot.stat().st_size > 10_000  # a picture, not an empty page
         expect(scene.get_by_text("running").first).to_be_visible(timeout=10_000)
         browser.close()
 

@@ -220,8 +220,14 @@ def test_a_killed_pool_worker_costs_no_task(tmp_path):
 
     out, grid, seeds = str(tmp_path), {"n_max": ["8"]}, list(range(8))
     done = {}
-    thread = threading.Thread(target=lambda: done.setdefault(
-        "rep", sw.run_sweep("fig6", seeds, grid, out=out, workers=2, plots=False)))
+
+    def sweep():
+        try:
+            done["rep"] = sw.run_sweep("fig6", seeds, grid, out=out, workers=2, plots=False)
+        except BaseException as exc:  # shown by the assertion below, not lost in a thread
+            done["error"] = exc
+
+    thread = threading.Thread(target=sweep)
     thread.start()
     path = sw.tasks_csv(out, "fig6")
     deadline = time.time() + 60
@@ -231,6 +237,46 @@ def test_a_killed_pool_worker_costs_no_task(tmp_path):
     assert workers, "no pool worker to kill"
     os.kill(workers[0].pid, signal.SIGKILL)
     thread.join(timeout=120)
+    assert "rep" in done, f"the sweep did not finish: {done.get('error')!r}"
     rep = done["rep"]
     assert not rep.failed and rep.ran == len(seeds)  # the tasks in flight ran again in a fresh pool
     assert len(sw.TaskStore(path).done()) == len(seeds)
+
+
+class _BrokenOnFirstSubmit:
+    """A stand-in pool: the first pool's first submit finds it broken (a worker died between
+    two results, before any future said so); the others run tasks at once, in this process."""
+
+    made = 0
+
+    def __init__(self, *args, **kwargs):
+        type(self).made += 1
+        self.first = type(self).made == 1
+
+    def submit(self, fn, *args):
+        from concurrent.futures import Future
+        from concurrent.futures.process import BrokenProcessPool
+
+        if self.first:
+            raise BrokenProcessPool("a child process terminated abruptly")
+        fut = Future()
+        fut.set_result(fn(*args))
+        return fut
+
+    def shutdown(self, wait=True, cancel_futures=False):
+        pass
+
+
+def test_a_pool_found_broken_at_submit_is_replaced(monkeypatch, tmp_path):
+    import concurrent.futures
+
+    from core import engines
+
+    _BrokenOnFirstSubmit.made = 0
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", _BrokenOnFirstSubmit)
+    tasks = sw.tasks_for("fig6", [0, 1, 2], {"n_max": ["6"]})
+    rows = []
+    engines.run_local(tasks, lambda task, row: rows.append(row), workers=2)
+    assert _BrokenOnFirstSubmit.made == 2  # one fresh pool, and no task lost or doubled
+    assert sorted(r["task_id"] for r in rows) == sorted(t.task_id for t in tasks)
+    assert all(r["status"] == "ok" for r in rows)
