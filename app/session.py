@@ -87,7 +87,7 @@ def draw_start_sequence(n: int, seed: int, params: Params):
         from core.evaluate import draw_starts
     except ImportError:
         return sample_anywhere(np.random.default_rng([seed, 0]), n, params)
-    return draw_starts(n, seed, "seen", params)
+    return draw_starts(n, seed, "paper", params)
 
 
 class PolicyPlayer:

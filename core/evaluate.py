@@ -1,6 +1,16 @@
 """The fixed evaluation protocol: every controller on the same seeded start situations.
 
-Start situations (``draw_starts``). ``seen`` (the default): robot position uniform
+Start situations (``draw_starts``). ``paper`` (the default): the ``seen`` starts below
+whose *approach angle* (``approach_angle``: at the ball, between the robot-to-ball line
+and the ball-to-goal line; 0 = robot right behind the ball) is at most
+``EvalParams.approach_max_deg`` = 30 degrees, the first n of them in the order drawn.
+Why: the paper's Table 2 gives no start set, and on uniform seen starts every
+controller, the hand-made ones included, scores about half the paper's figures
+(servo 35%, two servos 44%, where the paper has 72.3% and 98.6%): a quarter of those
+starts have the ball beside the goal, to be pushed along the goal line. 30 degrees is
+where our one-controller servo scores the paper's 72.3% (docs/evaluation.md has the
+table for other angles): the start set is calibrated on the paper's own baseline,
+never on the learned policy. ``seen``: robot position uniform
 over the field (fully inside it), heading uniform, ball uniform over the field and
 not under the robot (``core.starts.sample_anywhere``), kept only when the ball and
 the goal are both in view (the 243 states of ``core.lem.ALL_SEEN``, geometric
@@ -46,7 +56,7 @@ from .params import Params
 from .starts import sample_anywhere, sample_in_states
 from .world import GOAL, NONE, OUT, World
 
-START_KINDS = ("seen", "lem", "anywhere")
+START_KINDS = ("paper", "seen", "lem", "anywhere")
 TAIL = 6  # state steps kept per attempt for final_loops
 TIMEOUT = 3  # outcome code of a truncated attempt, beside world.GOAL (1) and world.OUT (2)
 Z95 = 1.959963984540054
@@ -66,22 +76,49 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     return (lo, hi)
 
 
-def draw_starts(n: int, seed: int = 0, kind: str = "seen", params: Params | None = None):
+def approach_angle(robot_xy, ball_xy, params: Params | None = None) -> np.ndarray:
+    """Angle at the ball, degrees, between the robot-to-ball line and the ball-to-goal-centre
+    line: 0 when the robot stands behind the ball on its line to the goal."""
+    fp = (params or Params()).field
+    ball_xy = np.asarray(ball_xy, dtype=float)
+    to_goal = np.array([0.0, fp.half]) - ball_xy
+    from_robot = ball_xy - np.asarray(robot_xy, dtype=float)
+    norm = np.linalg.norm(to_goal, axis=1) * np.linalg.norm(from_robot, axis=1)
+    c = np.einsum("ij,ij->i", to_goal, from_robot) / np.maximum(norm, 1e-12)
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def draw_starts(n: int, seed: int = 0, kind: str = "paper", params: Params | None = None):
     """n start situations (robot_xy (n,2), theta (n,), ball_xy (n,2)), the same for a given seed."""
     params = params or Params()
     if kind not in START_KINDS:
         raise ValueError(f"starts must be one of {', '.join(START_KINDS)}")
+    if kind == "paper":
+        if not 0.0 < params.evaluation.approach_max_deg <= 180.0:
+            raise ValueError("evaluation.approach_max_deg must be in (0, 180] degrees")
+        return _draw_seen(n, seed, params, params.evaluation.approach_max_deg)
     rng = np.random.default_rng([seed, 0])
     if kind == "anywhere":
         return sample_anywhere(rng, n, params)
-    mapper = GeometricMapper(1, params.field, params.camera, params.states)
     if kind == "lem":
+        mapper = GeometricMapper(1, params.field, params.camera, params.states)
         return sample_in_states(rng, n, ALL_SEEN, mapper, params)[:3]
+    return _draw_seen(n, seed, params, None)
+
+
+def _draw_seen(n: int, seed: int, params: Params, max_angle: float | None):
+    """The first n uniform starts with ball and goal in view (and, with ``max_angle``, an
+    approach angle of at most that many degrees), drawn by rejection in fixed batches."""
+    rng = np.random.default_rng([seed, 0])
+    mapper = GeometricMapper(1, params.field, params.camera, params.states)
     got: list[tuple] = []
     have = 0
     for _ in range(10_000):
         robot, theta, ball = sample_anywhere(rng, _CANDIDATES, params)
-        ok = np.flatnonzero(ALL_SEEN[mapper.map_poses(robot, theta, ball)])[: n - have]
+        keep = ALL_SEEN[mapper.map_poses(robot, theta, ball)]
+        if max_angle is not None:
+            keep &= approach_angle(robot, ball, params) <= max_angle
+        ok = np.flatnonzero(keep)[: n - have]
         got.append((robot[ok], theta[ok], ball[ok]))
         have += len(ok)
         if have >= n:
@@ -230,7 +267,7 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
             "trails": {r: {k: np.asarray(v) for k, v in t.items()} for r, t in trails.items()}}
 
 
-def evaluate(controller, episodes: int = 1000, seed: int = 0, starts: str = "seen", mapper: str = "geometric",
+def evaluate(controller, episodes: int = 1000, seed: int = 0, starts: str = "paper", mapper: str = "geometric",
              noise: str = "none", delay_frames: int = 0, params: Params | None = None,
              max_primitives: int | None = None, batch: int = 2048, record=()) -> EvalResult:
     """Evaluate a controller (an object from ``core.controllers``) on ``episodes`` seeded starts."""

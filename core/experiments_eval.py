@@ -23,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 
 from .controllers import make_controller
-from .evaluate import evaluate, run_batch, draw_starts
+from .evaluate import approach_angle, evaluate, run_batch, draw_starts
 from .params import Params
 
 PAPER_TABLE2 = {
@@ -125,7 +125,7 @@ def table_text(rows: list[dict], key_cols: list[str], paper_cols: list[tuple[str
 
 
 # ---------------------------------------------------------------- table 2
-def table2(q=None, episodes: int = 1000, seed: int = 0, starts: str = "seen", steps: int | None = None,
+def table2(q=None, episodes: int = 1000, seed: int = 0, starts: str = "paper", steps: int | None = None,
            out: str | None = None, progress=None, workers: int = 1,
            controllers=("servo1", "servo2", "learned", "fuzzy", "random")):
     params = Params()
@@ -142,7 +142,13 @@ def table2(q=None, episodes: int = 1000, seed: int = 0, starts: str = "seen", st
         ps, pst, note = PAPER_TABLE2[name]
         rows.append(_row(s, controller=name, label=TABLE2_LABELS[name], paper_success=ps, paper_steps=pst,
                          paper_note=note))
-    by_angle = success_by_approach_angle(results, draw_starts(episodes, seed, starts, params), params)
+    # by approach angle, on the uniform seen starts: how the 'paper' start set was calibrated
+    seen = results if starts == "seen" else {
+        name: evaluate(make_controller(name, params, qtable=q if name == "learned" else None), episodes=episodes,
+                       seed=seed, starts="seen", params=params) for name in controllers}
+    for row, name in zip(rows, controllers):
+        row["success_seen"] = float(seen[name].summary()["success_rate"])
+    by_angle = success_by_approach_angle(seen, draw_starts(episodes, seed, "seen", params), params)
     files = []
     if out:
         write_csv(os.path.join(out, "table2_by_angle.csv"), by_angle)
@@ -153,18 +159,7 @@ def table2(q=None, episodes: int = 1000, seed: int = 0, starts: str = "seen", st
     return {"rows": rows, "files": files, "train": meta, "by_angle": by_angle}
 
 
-ANGLE_BINS = (0, 30, 60, 90, 180)
-
-
-def approach_angle(robot_xy, ball_xy, params: Params | None = None) -> np.ndarray:
-    """Angle at the ball, degrees, between the robot-to-ball line and the ball-to-goal-centre
-    line: 0 when the robot stands behind the ball on its line to the goal."""
-    fp = (params or Params()).field
-    to_goal = np.array([0.0, fp.half]) - ball_xy
-    from_robot = ball_xy - robot_xy
-    c = np.einsum("ij,ij->i", to_goal, from_robot) / (np.linalg.norm(to_goal, axis=1)
-                                                      * np.linalg.norm(from_robot, axis=1))
-    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
+ANGLE_BINS = (0, 10, 20, 30, 45, 60, 90, 180)
 
 
 def success_by_approach_angle(results: dict, starts_drawn, params: Params | None = None) -> list[dict]:
@@ -228,7 +223,7 @@ def _plot_table2(path, rows, episodes, seed, starts):
 
 
 # ------------------------------------------------------------------ delay
-def delay(q=None, q_delayed=None, episodes: int = 1000, seed: int = 0, starts: str = "seen", frames: int = 2,
+def delay(q=None, q_delayed=None, episodes: int = 1000, seed: int = 0, starts: str = "paper", frames: int = 2,
           steps: int | None = None, out: str | None = None, progress=None, workers: int = 1,
           train_delayed: bool = True):
     """The policy trained without delay, evaluated with 0 and ``frames`` frames of delay; and
@@ -292,7 +287,7 @@ def _plot_bars(path, rows, labels, paper_keys: dict, title):
 
 
 # --------------------------------------------------------------- sim2real
-def sim2real(q=None, episodes: int = 500, seed: int = 0, starts: str = "seen", steps: int | None = None,
+def sim2real(q=None, episodes: int = 500, seed: int = 0, starts: str = "paper", steps: int | None = None,
              out: str | None = None, progress=None, workers: int = 1):
     """One policy trained with the geometric mapper, evaluated through: the geometric mapper
     (simulation), the rendered image (vision), and the image with the paper's noise."""
@@ -330,7 +325,7 @@ def sim2real(q=None, episodes: int = 500, seed: int = 0, starts: str = "seen", s
 
 
 # ------------------------------------------------------------------ gamma
-def gamma(gammas=(0.6, 0.8, 0.95), episodes: int = 1000, seed: int = 0, starts: str = "seen",
+def gamma(gammas=(0.6, 0.8, 0.95), episodes: int = 1000, seed: int = 0, starts: str = "paper",
           steps: int | None = None, out: str | None = None, progress=None, workers: int = 1,
           qtables: dict | None = None):
     """Policies trained with each gamma; success and mean steps against gamma; trajectories of

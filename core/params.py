@@ -129,12 +129,19 @@ class LearningParams:
 
 
 @dataclass(frozen=True)
+class EvalParams:
+    approach_max_deg: float = 30.0
+    "chosen: Table 2 gives no start set; 'paper' starts keep seen starts within this angle of behind the ball, where our servo1 scores the paper's 72.3% (docs/evaluation.md)."
+
+
+@dataclass(frozen=True)
 class Params:
     field: FieldParams = _dc_field(default_factory=FieldParams)
     camera: CameraParams = _dc_field(default_factory=CameraParams)
     states: StateParams = _dc_field(default_factory=StateParams)
     actions: ActionParams = _dc_field(default_factory=ActionParams)
     learning: LearningParams = _dc_field(default_factory=LearningParams)
+    evaluation: EvalParams = _dc_field(default_factory=EvalParams)
 
 
 DEFAULT = Params()

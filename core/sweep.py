@@ -186,7 +186,7 @@ def _eval_defaults(**extra) -> dict:
     from .params import LearningParams
 
     defaults = dict(steps=12_000_000, fields=2048, alpha=LearningParams.alpha, gamma=LearningParams.gamma,
-                    dt=LearningParams.dt, episodes=1000, starts="seen")
+                    dt=LearningParams.dt, episodes=1000, starts="paper")
     defaults.update(extra)
     return defaults
 

@@ -8,7 +8,8 @@ import pytest
 from core import states as S
 from core.actions import N_ACTIONS, ActionRunner
 from core.controllers import LearnedController, make_controller
-from core.evaluate import (TIMEOUT, EvalResult, draw_starts, evaluate, run_batch, wilson_interval)
+from core.evaluate import (TIMEOUT, EvalResult, approach_angle, draw_starts, evaluate, run_batch,
+                           wilson_interval)
 from core.lem import ALL_SEEN
 from core.mapper import GeometricMapper
 from core.params import Params
@@ -58,6 +59,35 @@ def test_start_kinds():
     assert ALL_SEEN[GeometricMapper(1).map_poses(r, t, b)].all()
     with pytest.raises(ValueError):
         draw_starts(5, kind="nowhere")
+
+
+def test_approach_angle_on_hand_placed_starts():
+    ball = np.array([[0.0, 0.5], [0.0, 0.5], [0.0, 0.5], [0.5, 1.0]])
+    robot = np.array([[0.0, -0.5],   # straight behind the ball on its line to the goal
+                      [1.0, 0.5],    # beside it
+                      [0.0, 1.2],    # between ball and goal
+                      [1.0, 1.0]])   # to its right: pushing left is 45 deg off the ball-goal line
+    want = [0.0, 90.0, 180.0, 45.0]
+    assert np.allclose(approach_angle(robot, ball), want, atol=1e-9)
+
+
+def test_paper_starts_are_the_seen_starts_behind_the_ball():
+    from dataclasses import replace
+
+    r, t, b = draw_starts(400, seed=3)  # the default kind
+    assert ALL_SEEN[GeometricMapper(1).map_poses(r, t, b)].all()
+    ang = approach_angle(r, b)
+    assert ang.max() <= Params().evaluation.approach_max_deg
+    # they are the seen starts of the same seed with a small enough angle, in the same order
+    sr, st, sb = draw_starts(4000, seed=3, kind="seen")
+    keep = approach_angle(sr, sb) <= 30.0
+    assert np.array_equal(sr[keep][:len(r)], r[:keep.sum()]) and keep.sum() >= 400
+    # prefix stable and seeded like the others; the angle is a setting
+    assert np.array_equal(draw_starts(100, seed=3)[0], r[:100])
+    wide = Params(evaluation=replace(Params().evaluation, approach_max_deg=90.0))
+    assert approach_angle(*draw_starts(400, seed=3, params=wide)[::2]).max() > 30.0
+    with pytest.raises(ValueError):
+        draw_starts(5, params=Params(evaluation=replace(Params().evaluation, approach_max_deg=0.0)))
 
 
 # --------------------------------------------------------------- protocol

@@ -14,8 +14,10 @@ def register(sub) -> None:
     p.add_argument("--qtable", help="Q-table .npz for --controller learned (from lemsoccer train)")
     p.add_argument("--episodes", type=int, default=1000, help="attempts (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the start set (and of random choices)")
-    p.add_argument("--starts", default="seen", choices=START_KINDS,
-                   help="seen: uniform with ball and goal in view (default); lem: the training sampler; anywhere")
+    p.add_argument("--starts", default="paper", choices=START_KINDS,
+                   help="paper (default): seen starts within 30 deg of behind the ball, where the servo scores "
+                        "the paper's 72.3%%; seen: uniform with ball and goal in view; lem: the training "
+                        "sampler; anywhere")
     p.add_argument("--mapper", default="geometric", choices=["geometric", "vision"])
     p.add_argument("--noise", default="none", choices=["none", "paper"])
     p.add_argument("--delay-frames", type=int, default=0, help="sensor delay in 33 ms frames (paper 7b: 2)")

@@ -58,8 +58,10 @@ def run_table2(args) -> int:
 
     res = X.table2(_load_q(args.qtable), _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
                    None if args.quiet else _progress("learned policy"), workers=args.workers)
-    text = X.table_text(res["rows"], ["label"], [("paper_success", "paper success"), ("paper_steps", "paper steps")])
-    text += "\n\nsuccess by the start's approach angle (robot-ball line vs ball-goal line; 0 = robot behind the ball):\n"
+    text = X.table_text(res["rows"], ["label"], [("paper_success", "paper success"), ("paper_steps", "paper steps"),
+                                                 ("success_seen", "success, seen starts")])
+    text += ("\n\nsuccess on the uniform seen starts by their approach angle (robot-ball line vs ball-goal line; "
+             "0 = robot behind the ball; 'paper' starts are those within 30 deg):\n")
     text += X.by_angle_text(res["by_angle"])
     return _finish(args, f"Table 2 (paper 7a), starts '{args.starts}', seed {args.seed}; "
                          "steps = actions (state steps), time steps = 33 ms primitives", text, res)
@@ -155,7 +157,8 @@ def register(sub) -> None:
     p.add_argument("--episodes", type=int, default=None,
                    help="evaluation attempts per condition (default 1000; sim2real 500)")
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation starts and of training")
-    p.add_argument("--starts", default="seen", choices=START_KINDS, help="evaluation start set (core/evaluate.py)")
+    p.add_argument("--starts", default="paper", choices=START_KINDS, help="evaluation start set (core/evaluate.py): paper (default: seen, within 30 deg of "
+                        "behind the ball), seen, lem or anywhere")
     p.add_argument("--qtable", help="use this Q-table (trained without delay) instead of training one")
     p.add_argument("--qtable-delayed", help="delay: Q-table trained with the delay, instead of training one")
     p.add_argument("--steps", type=int, default=None,
