@@ -181,6 +181,12 @@ class Camera:
         """RGB uint8 image (height_px, width, 3) of one pose; drawn into ``out`` if given."""
         img = out if out is not None else np.empty((self.height, self.width, 3), np.uint8)
         np.copyto(img, self.background)
+        self.draw(img, robot_xy, robot_theta, ball_xy)
+        return img
+
+    def draw(self, img: np.ndarray, robot_xy, robot_theta, ball_xy) -> None:
+        """Draw goal and ball of one pose onto ``img``, which holds ``background``
+        (a batch fills many images' backgrounds in one copy)."""
         ball, goal = self.project(robot_xy, robot_theta, ball_xy)
         ball_behind_goal = float(ball_xy[1]) > self.fp.half
         if ball is not None and ball_behind_goal:
@@ -189,7 +195,6 @@ class Camera:
             self._draw_goal(img, goal)
         if ball is not None and not ball_behind_goal:
             self._draw_ball(img, ball)
-        return img
 
     def _draw_goal(self, img, goal) -> None:
         uL, uR, zL, zR = goal

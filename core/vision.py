@@ -54,6 +54,12 @@ BALL_HUE_MAX = 12
 GOAL_HUE_MIN = 104
 GOAL_HUE_MAX = 130
 
+BATCH_FIELDS = 64
+"chosen: images rendered and measured together (64 images are 0.9 MB, within the L2 cache)."
+BATCH_MIN = 4
+"chosen: below this many poses a call measures image by image (the batch's fixed cost is larger)."
+_BALL_MARK = 32768.0           # the per-pixel table's value for a ball pixel (see _measure_rendered)
+
 CIRCLE_FIT_OFFSET = 0.47
 "measured: a circle fitted through the centres of a disc's boundary pixels is this much (px) smaller."
 
@@ -95,6 +101,11 @@ class VisionMapper:
         self.last_features: dict[str, np.ndarray] | None = None
         self.last_images = np.zeros((self.n, self.height, self.width, 3), np.uint8)
         self._scratch = np.empty((self.height, self.width, 3), np.uint8)
+        self._batch = np.empty((BATCH_FIELDS, self.height, self.width, 3), np.uint8)
+        self._red = np.empty((BATCH_FIELDS * self.height, self.width), np.uint8)
+        self._pixel_value = np.empty((BATCH_FIELDS * self.height, self.width), np.float32)
+        self._edge_row = np.empty((BATCH_FIELDS, self.width, 3), np.uint8)
+        self._edge_hsv = np.empty((BATCH_FIELDS, self.width, 3), np.uint8)
         self._hsv = np.empty((self.height, self.width, 3), np.uint8)
         hr = self.horizon_row
         self._hsv_up, self._hsv_low = self._hsv[:hr], self._hsv[hr:]
@@ -111,6 +122,18 @@ class VisionMapper:
         self._per_sat = 1.0 / (sat_goal - sat_wall)
         self._sat_cut = self._sat_wall_column + (hr - 0.02) / self._per_sat  # column cut by the frame top
         self._sum_weights = np.stack([np.ones(self.width), self._cols])  # sum t, sum j t
+        # for _measure_rendered: the saturation of a pixel (R, G, 200) with R <= G <= 200
+        # (every pixel above the horizon) depends on R alone; R > 200 is the ball
+        sat_of_red = cv2.cvtColor(np.stack([np.arange(256), np.full(256, 200), np.full(256, 200)], axis=1)
+                                  .astype(np.uint8)[:, None, :], cv2.COLOR_RGB2HSV)[:, 0, 1]
+        self._pixel_table = np.where(np.arange(256) > 200, _BALL_MARK, sat_of_red).astype(np.float32)[:, None]
+        upper = np.arange(self.height) < hr
+        self._row_weights = np.stack([upper, ~upper]).astype(np.float32)  # sums above / below the horizon
+        self._all_cols = np.ones((self.width, 1), np.float32)
+        self._mask = np.empty((self.height - hr, self.width), np.uint8)
+        self._blue = np.empty((self.height - hr, self.width), np.uint8)
+        self._col_index = np.arange(self.width)
+        self._row_index = np.arange(self.height - hr)
         self.noise = None
         if noise not in (None, "none") or delay_frames:
             self.noise = NoiseModel(self.n, noise, delay_frames, rng, self.cam)
@@ -151,6 +174,10 @@ class VisionMapper:
             rad = self.ball_floor_ratio * v
             u = (x + w - rad if x == 0 else x + rad) - self.half_w
             return True, u / self.half_w, 2.0 * rad, v, x, x + w
+        return (True,) + self._ball_cut_by_bottom(m, x, y, w, h) + (x, x + w)
+
+    def _ball_cut_by_bottom(self, m, x, y, w, h):
+        """(x, d, v) of a ball the bottom of the image cuts: a circle through its boundary."""
         fit = self._fit_circle(m, x, y, w, h)
         if fit is not None:
             u, v, rad = fit
@@ -159,7 +186,7 @@ class VisionMapper:
             d = float(max(w, h))
             u = (x + w - d / 2.0 if x == 0 else x + d / 2.0) - self.half_w
             v = y + d / 2.0
-        return True, u / self.half_w, d, v, x, x + w
+        return u / self.half_w, d, v
 
     def _fit_circle(self, m, x, y, w, h):
         """Least-squares circle (Kasa) through the region's boundary, without the
@@ -199,7 +226,8 @@ class VisionMapper:
             a, b = (a - self._sat_wall_column) * self._per_sat, b * self._per_sat
         else:  # near: the frame cuts the top edge somewhere; add what the bottom edge says
             heights = (sat - self._sat_wall_column) * self._per_sat
-            a, b = self._fit_near(x, w, heights, hr - 0.02, ball)
+            cv2.inRange(self._hue_low, GOAL_HUE_MIN, GOAL_HUE_MAX, self._goal_low)
+            a, b = self._fit_near(self._goal_low, x, w, heights, hr - 0.02, ball[4:6] if ball[0] else None)
         tL, tR = a - 0.5 * b, a + (w - 0.5) * b  # at the two side edges
         bL, bR = min(tL * self.goal_ratio, below), min(tR * self.goal_ratio, below)
         tL, tR = min(tL, hr), min(tR, hr)
@@ -209,17 +237,17 @@ class VisionMapper:
         return (True, (uL + uR) / (2.0 * self.half_w), hmax, (hR - hL) / hmax if hmax > 0 else 0.0,
                 uL, uR, tL, tR, bL, bR)
 
-    def _fit_near(self, x, w, heights, clip, ball):
+    def _fit_near(self, low, x, w, heights, clip, ball_cols):
         """The top edge of a near panel, (a, b) as in ``_fit_line``, from the columns
         where the frame does not cut it, and from the bottom edge (scaled by the
-        panel's proportions) where neither the frame nor the ball cuts that."""
+        panel's proportions) where neither the frame nor the ball cuts that.
+        ``low``: the goal's 0/255 mask below the horizon; ``ball_cols``: the ball's
+        columns [x0, x1), or None."""
         below = self.height - self.horizon_row
-        low = self._goal_low
-        cv2.inRange(self._hue_low, GOAL_HUE_MIN, GOAL_HUE_MAX, low)
         counts = cv2.reduce(low[:, x:x + w], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() / 255.0
         ok_bottom = counts < below - 0.5
-        if ball[0]:
-            j0, j1 = max(ball[4] - x, 0), min(ball[5] - x, w)
+        if ball_cols is not None:
+            j0, j1 = max(ball_cols[0] - x, 0), min(ball_cols[1] - x, w)
             if j1 > j0:
                 ok_bottom[j0:j1] = False
         ok_top = heights < clip
@@ -232,27 +260,133 @@ class VisionMapper:
             return float(t.mean()), 0.0
         return _fit_line(j, t)
 
+    def _measure_rendered(self, images: np.ndarray) -> np.ndarray:
+        """``measure`` of k images that ``self.camera`` drew, all at once: a (14, k)
+        array, one row a key of FEATURE_KEYS + OUTLINE_KEYS, equal to ``measure``
+        image by image (tests/test_vision.py checks it value for value).
+
+        ``images`` is a contiguous (k, H, W, 3) array, k <= BATCH_FIELDS. The same
+        measurement, vectorised over the batch, with shortcuts the renderer's colours
+        make exact: below the horizon are only the floor (R <= 96, B <= 84), the goal
+        (R 30, B 200) and the ball (R 205, B 25), so the ball's hue range is R > 200 and
+        the goal's B > 150; above it are only the wall, the panel and their mixes, all
+        (R, G, 200) with R < G, whose saturation is a function of R; and the panel is
+        filled from its top edge to below the horizon, so its columns are those whose
+        last row above the horizon has the goal's hue. One table maps R to that
+        saturation, or to ``_BALL_MARK`` for a ball pixel; column and row sums of the
+        whole batch are then float32 matrix products (exact: integer sums below 2^24),
+        and a sum over at most 80 pixels below the horizon counts its ball pixels as
+        its quotient by ``_BALL_MARK`` (the other pixels add at most 80 x 255)."""
+        k = images.shape[0]
+        H, W, hr, half_w = self.height, self.width, self.horizon_row, self.half_w
+        below = H - hr
+        red, value = self._red[:k * H], self._pixel_value[:k * H]
+        cv2.extractChannel(images.reshape(k * H, W, 3), 0, red)
+        cv2.LUT(red, self._pixel_table, value)
+        value = value.reshape(k, H, W)
+        col_sums = self._row_weights @ value                              # (k, 2, W)
+        sat = col_sums[:, 0].astype(np.float64)                           # above the horizon
+        ball_cols = np.floor(col_sums[:, 1].astype(np.float64) / _BALL_MARK)  # ball pixels a column
+        ball_rows = np.floor((value[:, hr:] @ self._all_cols)[:, :, 0].astype(np.float64) / _BALL_MARK)
+        edge, edge_hsv = self._edge_row[:k], self._edge_hsv[:k]
+        np.copyto(edge, images[:, hr - 1])
+        cv2.cvtColor(edge, cv2.COLOR_RGB2HSV, edge_hsv)
+        goal_cols = edge_hsv[:, :, 0] >= GOAL_HUE_MIN
+        out = np.zeros((len(FEATURE_KEYS) + len(OUTLINE_KEYS), k))
+        cols = self._col_index
+
+        # the ball: its box, and the moments of the crop as cv2.moments gives them
+        in_col, in_row = ball_cols > 0, ball_rows > 0
+        ball_seen = in_col.any(1)
+        x0, x1 = in_col.argmax(1), W - in_col[:, ::-1].argmax(1)
+        y0, y1 = in_row.argmax(1), below - in_row[:, ::-1].argmax(1)
+        count = ball_cols.sum(1)
+        m00 = 255.0 * count
+        with np.errstate(divide="ignore", invalid="ignore"):
+            v = y0 + 255.0 * (ball_rows @ self._row_index - y0 * count) / m00 + 0.5
+            u_whole = x0 + 255.0 * (ball_cols @ cols - x0 * count) / m00 + 0.5 - half_w
+        rad = self.ball_floor_ratio * v
+        side_cut = (x0 == 0) | (x1 == W)
+        u = np.where(side_cut, np.where(x0 == 0, x1 - rad, x0 + rad) - half_w, u_whole)
+        ball_x = u / half_w
+        d = np.where(side_cut, 2.0 * rad, np.sqrt(m00 / (255.0 * math.pi)) + rad)
+        bottom_cut = ball_seen & (y1 == below)
+        for i in np.flatnonzero(bottom_cut).tolist():
+            m = self._mask
+            cv2.threshold(red[i * H + hr:(i + 1) * H], 200, 255, cv2.THRESH_BINARY, m)
+            ball_x[i], d[i], v[i] = self._ball_cut_by_bottom(m, int(x0[i]), int(y0[i]), int(x1[i] - x0[i]),
+                                                             int(y1[i] - y0[i]))
+        out[0] = ball_seen
+        out[1] = np.where(ball_seen, ball_x, 0.0)
+        out[2] = np.where(ball_seen, d, 0.0)
+        out[7] = np.where(ball_seen, v, 0.0)
+
+        # the goal: _measure_goal's line through the column heights
+        goal_seen = goal_cols.any(1)
+        g0, g1 = goal_cols.argmax(1), W - goal_cols[:, ::-1].argmax(1)
+        w = g1 - g0
+        span_sat = np.where((cols >= g0[:, None]) & (cols < g1[:, None]), sat, 0.0)
+        s_t = span_sat.sum(1)
+        s_jt = span_sat @ cols - g0 * s_t
+        s_j = w * (w - 1) / 2.0
+        s_jj = (w - 1) * w * (2 * w - 1) / 6.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            b = np.where(w > 1, (w * s_jt - s_j * s_t) / (w * s_jj - s_j * s_j), 0.0)
+            a = np.where(w > 1, (s_t - b * s_j) / w, s_t)
+        a, b = (a - self._sat_wall_column) * self._per_sat, b * self._per_sat
+        near = goal_seen & (span_sat.max(1) >= self._sat_cut)  # the frame cuts the top edge
+        for i in np.flatnonzero(near).tolist():
+            blue = self._blue
+            cv2.extractChannel(images[i, hr:], 2, blue)
+            cv2.threshold(blue, 150, 255, cv2.THRESH_BINARY, blue)
+            x, wi = int(g0[i]), int(w[i])
+            heights = (span_sat[i, x:x + wi] - self._sat_wall_column) * self._per_sat
+            a[i], b[i] = self._fit_near(blue, x, wi, heights, hr - 0.02,
+                                        (int(x0[i]), int(x1[i])) if ball_seen[i] else None)
+        tL, tR = a - 0.5 * b, a + (w - 0.5) * b
+        bL, bR = np.minimum(tL * self.goal_ratio, below), np.minimum(tR * self.goal_ratio, below)
+        tL, tR = np.minimum(tL, hr), np.minimum(tR, hr)
+        hL, hR = tL + bL, tR + bR
+        hmax = np.maximum(hL, hR)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            o = np.where(hmax > 0, (hR - hL) / hmax, 0.0)
+        uL, uR = g0 - half_w, g1 - half_w
+        out[3] = goal_seen
+        for row, val in ((4, (uL + uR) / (2.0 * half_w)), (5, hmax), (6, o), (8, uL), (9, uR),
+                         (10, tL), (11, tR), (12, bL), (13, bR)):
+            out[row] = np.where(goal_seen, val, 0.0)
+        return out
+
     # ------------------------------------------------------------- features
     def features(self, robot_xy, robot_theta, ball_xy, image_rows=None) -> dict[str, np.ndarray]:
-        """Render and measure every pose (N fields or free-standing poses). With
-        ``image_rows`` (one index per pose) the images are kept in ``last_images``."""
+        """Render and measure every pose (N fields or free-standing poses), BATCH_FIELDS
+        at a time. With ``image_rows`` (one index per pose) the images are kept in
+        ``last_images``."""
         robot_xy = np.atleast_2d(np.asarray(robot_xy, dtype=float))
         ball_xy = np.atleast_2d(np.asarray(ball_xy, dtype=float))
         robot_theta = np.atleast_1d(np.asarray(robot_theta, dtype=float))
         n = robot_xy.shape[0]
-        rows = []
-        render, measure = self.camera.render, self.measure
+        keys = FEATURE_KEYS + OUTLINE_KEYS
+        table = np.empty((len(keys), n))
+        draw, background = self.camera.draw, self.camera.background
         rl, tl, bl = robot_xy.tolist(), robot_theta.tolist(), ball_xy.tolist()
-        keep = None if image_rows is None else np.asarray(image_rows).tolist()
-        for i in range(n):
-            img = self._scratch if keep is None else self.last_images[keep[i]]
-            render(rl[i], tl[i], bl[i], img)
-            rows.append(measure(img))
-        cols = list(zip(*rows)) if rows else [()] * (len(FEATURE_KEYS) + len(OUTLINE_KEYS))
-        feat = {}
-        for k, col in zip(FEATURE_KEYS + OUTLINE_KEYS, cols):
-            feat[k] = np.array(col, dtype=bool if k.endswith("_seen") else np.float64)
-        return feat
+        keep = None if image_rows is None else np.asarray(image_rows)
+        # fields 0..n-1 in order (map() of all fields): draw straight into last_images
+        direct = keep is not None and n > 0 and np.array_equal(keep, np.arange(keep[0], keep[0] + n))
+        for i0 in range(0, n, BATCH_FIELDS):
+            i1 = min(i0 + BATCH_FIELDS, n)
+            images = self.last_images[keep[i0]:keep[i0] + i1 - i0] if direct else self._batch[:i1 - i0]
+            np.copyto(images, background)
+            for j, i in enumerate(range(i0, i1)):
+                draw(images[j], rl[i], tl[i], bl[i])
+            if i1 - i0 >= BATCH_MIN:
+                table[:, i0:i1] = self._measure_rendered(images)
+            else:
+                for j in range(i1 - i0):
+                    table[:, i0 + j] = self.measure(images[j])
+            if keep is not None and not direct:
+                self.last_images[keep[i0:i1]] = images
+        return {k: (table[j] != 0.0) if k.endswith("_seen") else table[j] for j, k in enumerate(keys)}
 
     # --------------------------------------------------------------- mapper
     def reset(self, world, idx) -> None:

@@ -1,5 +1,6 @@
 """The camera image and the vision mapper: same camera and same states as the geometric mapper."""
 import math
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
@@ -206,6 +207,51 @@ def test_mapper_interface_images_and_subsets():
     s1 = m.map(world, [1])
     assert s1.shape == (1,) and np.array_equal(m.image(0), before)
     assert set(FEATURE_KEYS) <= set(m.last_features)
+
+
+@pytest.mark.parametrize("sampler", ["anywhere", "focused"])
+def test_batch_measurement_equals_measuring_image_by_image(sampler):
+    """features() measures BATCH_FIELDS images at once on the renderer's colours;
+    measure() is the HSV pipeline on one image. They must agree value for value,
+    including the cut ball (circle fit) and the near goal (bottom edge) that the
+    batch hands to the per-image helpers."""
+    from core.starts import _sample_focused, sample_anywhere
+
+    draw = {"anywhere": sample_anywhere, "focused": _sample_focused}[sampler]
+    robot, theta, ball = draw(np.random.default_rng(3), 3000, P)
+    m = VisionMapper(1, P)
+    batch = m.features(robot, theta, ball)
+    cam = m.camera
+    rows = [m.measure(cam.render(robot[i], theta[i], ball[i])) for i in range(len(robot))]
+    for j, k in enumerate(FEATURE_KEYS + OUTLINE_KEYS):
+        one = np.array([r[j] for r in rows], dtype=bool if k.endswith("_seen") else float)
+        assert batch[k].dtype == one.dtype and np.array_equal(batch[k], one), k
+    assert (batch["ball_seen"] & (batch["ball_v"] + batch["ball_d"] / 2 > P.camera.height_px / 2)).sum() > 10
+    assert (batch["goal_seen"] & (batch["goal_tL"] >= P.camera.height_px / 2 - 0.5)).sum() > 10 or sampler == "anywhere"
+
+
+def test_batched_mapper_keeps_every_image_and_maps_subsets():
+    from core.starts import _sample_focused
+
+    n = 70  # one full batch and a short one
+    robot, theta, ball = _sample_focused(np.random.default_rng(4), n, P)
+    world = SimpleNamespace(n=n, robot_xy=robot, robot_theta=theta, ball_xy=ball)
+    m, g = VisionMapper(n, P), GeometricMapper(n, P.field, P.camera, P.states)
+    m.reset(world, np.arange(n))
+    g.reset(world, np.arange(n))
+    one_by_one = VisionMapper(1, P)
+    expect = np.array([one_by_one.map_poses(robot[i:i + 1], theta[i:i + 1], ball[i:i + 1])[0] for i in range(n)])
+    assert np.array_equal(m.map(world), expect)
+    for i in (0, 37, 64, 69):
+        assert np.array_equal(m.image(i), render_camera(robot[i], theta[i], ball[i], P))
+    before = m.last_images.copy()
+    idx = np.array([68, 3, 40, 41, 42, 10])
+    world.ball_xy = ball[::-1].copy()
+    m.map(world, idx)
+    others = np.setdiff1d(np.arange(n), idx)
+    assert np.array_equal(m.last_images[others], before[others])
+    for i in idx:
+        assert np.array_equal(m.image(i), render_camera(robot[i], theta[i], world.ball_xy[i], P))
 
 
 def test_annotate_draws_on_an_enlarged_copy():
