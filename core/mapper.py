@@ -40,82 +40,134 @@ def to_camera(points, centre, fwd, right):
     return np.einsum("ij,ij->i", rel, right), np.einsum("ij,ij->i", rel, fwd)
 
 
-def project_features(robot_xy, robot_theta, ball_xy, fp: FieldParams, cam: CameraParams,
-                     sp: StateParams) -> dict[str, np.ndarray]:
-    """Exact pinhole features of ball and goal for poses (vectorised over N fields)."""
-    robot_xy = np.asarray(robot_xy, dtype=float).reshape(-1, 2)
-    ball_xy = np.asarray(ball_xy, dtype=float).reshape(-1, 2)
-    theta = np.asarray(robot_theta, dtype=float).reshape(-1)
+class _Projection:
+    """Raw pinhole quantities of ball and goal for N fields, from ``_project``. Rows stack
+    the objects so that one array operation serves both: ``seen`` and ``size`` have row 0
+    for the ball (size: image radius, px) and row 1 for the goal (size: height of its
+    taller visible side, px); ``goal_u``/``goal_h`` hold image x and height of the visible
+    part's left and right ends; ``lateral`` the camera x of ball, left and right post.
+    Entries of objects not seen may hold anything (even inf or nan): every user masks them."""
+
+    __slots__ = ("seen", "size", "ball_u", "goal_u", "goal_h", "lateral")
+
+    def sides(self) -> np.ndarray:
+        """(2, N) int8: the true side (-1 left, +1 right) of ball and goal (their lateral x)."""
+        lat = self.lateral
+        side = np.empty((2, lat.shape[1]))
+        side[0] = lat[0]
+        np.add(lat[1], lat[2], out=side[1])
+        return 1 - 2 * (side < 0).view(np.int8)
+
+
+def _project(robot_xy, theta, ball_xy, fp: FieldParams, cam: CameraParams, sp: StateParams,
+             heading=None) -> _Projection:
+    """Exact pinhole projection of ball and goal (vectorised over N fields).
+
+    ``heading``: (cos theta, sin theta) when the caller has them already (core/world.py).
+    Values of unseen objects are not guarded (no np.where): they are masked later, which
+    keeps the array operations per call few. Call it under
+    ``np.errstate(divide="ignore", invalid="ignore")``."""
+    n = len(theta)
     f = cam.focal_px
     half_w, half_h = cam.width / 2.0, cam.height_px / 2.0
     k = cam.tan_half_fov
-    c, s = np.cos(theta), np.sin(theta)
-    cx = robot_xy[:, 0] + cam.forward_offset * c
-    cy = robot_xy[:, 1] + cam.forward_offset * s
+    c, s = (np.cos(theta), np.sin(theta)) if heading is None else heading
+    if cam.forward_offset:
+        cx = robot_xy[:, 0] + cam.forward_offset * c
+        cy = robot_xy[:, 1] + cam.forward_offset * s
+    else:  # x + 0 * cos = x: the camera sits on the robot centre
+        cx, cy = robot_xy[:, 0], robot_xy[:, 1]
+    raw = _Projection()
+
+    # floor points relative to the camera, rows: ball, left post, right post of the goal
+    # (a blue panel goal_width x goal_height on the top line)
+    g = fp.goal_width / 2.0
+    dx, dy = np.empty((3, n)), np.empty((3, n))
+    np.subtract(ball_xy[:, 0], cx, out=dx[0])
+    np.subtract(-g, cx, out=dx[1])
+    np.subtract(g, cx, out=dx[2])
+    np.subtract(ball_xy[:, 1], cy, out=dy[0])
+    np.subtract(fp.half, cy, out=dy[1])
+    dy[2] = dy[1]
+    # camera lateral x = rel . (sin, -cos), depth z = rel . (cos, sin)
+    lateral = dx * s - dy * c
+    depth = dx * c + dy * s
+    raw.lateral = lateral
+    raw.seen = np.empty((2, n), dtype=bool)
+    raw.size = np.empty((2, n))
 
     # ball: a sphere of radius r resting on the floor; its image is (nearly) a disc.
-    # camera lateral x = rel . (sin, -cos), depth z = rel . (cos, sin)
     r = fp.ball_radius
-    dx = ball_xy[:, 0] - cx
-    dy = ball_xy[:, 1] - cy
-    bx = dx * s - dy * c
-    bz = dx * c + dy * s
-    front = bz > cam.near + r
-    inv_z = 1.0 / np.where(front, bz, 1.0)
-    u = f * bx * inv_z
-    rad = f * r * inv_z
+    bz = depth[0]
+    inv_z = 1.0 / bz  # meaningful where the ball is in front (bz > near + r)
+    u = f * lateral[0] * inv_z
+    rad = np.multiply(f * r, inv_z, out=raw.size[0])
     v = f * (cam.height - r) * inv_z  # below the horizon, px
     vis_w = np.minimum(u + rad, half_w) - np.maximum(u - rad, -half_w)
-    ball_seen = front & (vis_w >= sp.min_visible_px) & (v - rad < half_h)
+    ball_seen = np.greater(bz, cam.near + r, out=raw.seen[0])
+    ball_seen &= vis_w >= sp.min_visible_px
+    ball_seen &= v - rad < half_h
+    raw.ball_u = u
 
-    # goal: a blue panel goal_width x goal_height on the top line; clip the floor
-    # segment between its posts to the view wedge z >= near, |x| <= k z
-    g = fp.goal_width / 2.0
-    dy = fp.half - cy
-    dxa = -g - cx
-    dxb = g - cx
-    ax = dxa * s - dy * c
-    az = dxa * c + dy * s
-    bxg = dxb * s - dy * c
-    bzg = dxb * c + dy * s
-    t_lo = np.zeros_like(ax)
-    t_hi = np.ones_like(ax)
-    for g0, g1 in ((cam.near - az, cam.near - bzg),            # near - z <= 0
-                   (ax - k * az, bxg - k * bzg),              # x - k z <= 0
-                   (-ax - k * az, -bxg - k * bzg)):           # -x - k z <= 0
-        d = g1 - g0  # g0 + t d <= 0
-        nz = d != 0
-        t_star = -g0 / np.where(nz, d, 1.0)
-        np.minimum(t_hi, np.where(d > 0, t_star, 1.0), out=t_hi)
-        np.maximum(t_lo, np.where(d < 0, t_star, 0.0), out=t_lo)
-        t_hi[~nz & (g0 > 0)] = -1.0
-    ok = t_hi > t_lo
-    ex, ez = bxg - ax, bzg - az
-    x1 = ax + t_lo * ex
-    z1 = np.where(ok, np.maximum(az + t_lo * ez, cam.near), 1.0)
-    x2 = ax + t_hi * ex
-    z2 = np.where(ok, np.maximum(az + t_hi * ez, cam.near), 1.0)
-    u1 = f * x1 / z1
-    u2 = f * x2 / z2
+    # goal: clip the floor segment between its posts (t = 0 left, 1 right) to the view
+    # wedge z >= near, |x| <= k z (Liang-Barsky; rows of gv: the three half-planes, then
+    # the value at either post: g0 + t (g1 - g0) <= 0 inside)
+    x, z = lateral[1:], depth[1:]
+    kz = k * z
+    gv = np.empty((3, 2, n))
+    np.subtract(cam.near, z, out=gv[0])     # near - z <= 0
+    np.subtract(x, kz, out=gv[1])           # x - k z <= 0
+    np.negative(x, out=gv[2])
+    gv[2] -= kz                             # -x - k z <= 0
+    g0 = gv[:, 0]
+    d = gv[:, 1] - g0
+    t_star = -g0 / d
+    entering = d < 0
+    t = np.empty((2, n))  # t_lo, t_hi
+    np.maximum.reduce(np.where(entering, t_star, 0.0), axis=0, initial=0.0, out=t[0])
+    # d >= 0: d > 0 lowers t_hi; d == 0 leaves it (g0 <= 0: -g0/0 is +inf or nan, which
+    # fmin skips) or makes the segment empty (g0 > 0: -inf)
+    np.fmin.reduce(np.where(entering, 1.0, t_star), axis=0, initial=1.0, out=t[1])
+    goal_seen = np.greater(t[1], t[0], out=raw.seen[1])
+    xt = x[0] + t * (x[1] - x[0])
+    zt = np.maximum(z[0] + t * (z[1] - z[0]), cam.near)
+    u12 = f * xt / zt
     top = fp.goal_height - cam.height  # goal top above the camera, m
-    h1 = np.minimum(f * top / z1, half_h) + np.minimum(f * cam.height / z1, half_h)
-    h2 = np.minimum(f * top / z2, half_h) + np.minimum(f * cam.height / z2, half_h)
-    # the segment runs from the left post (t=0) to the right post (t=1) in the world;
+    h12 = np.minimum(f * top / zt, half_h)
+    h12 += np.minimum(f * cam.height / zt, half_h)
     # seen from the field, the world's left post is on the image's left (u1 < u2)
-    goal_seen = ok & ((u2 - u1) >= sp.min_visible_px)
-    hmax = np.maximum(h1, h2)
-    return {
-        "ball_seen": ball_seen,
-        "ball_x": np.where(ball_seen, u / half_w, 0.0),
-        "ball_d": np.where(ball_seen, 2.0 * rad, 0.0),
-        "goal_seen": goal_seen,
-        "goal_x": np.where(goal_seen, (u1 + u2) / (2.0 * half_w), 0.0),
-        "goal_h": np.where(goal_seen, hmax, 0.0),
-        "goal_o": np.where(goal_seen, (h2 - h1) / np.where(hmax > 0, hmax, 1.0), 0.0),
-        # the true side of each object, used only to seed the lost-side memory at a reset
-        "ball_side": np.where(bx < 0, -1, 1).astype(np.int8),
-        "goal_side": np.where(ax + bxg < 0, -1, 1).astype(np.int8),
-    }
+    goal_seen &= (u12[1] - u12[0]) >= sp.min_visible_px
+    np.maximum(h12[0], h12[1], out=raw.size[1])
+    raw.goal_u, raw.goal_h = u12, h12
+    return raw
+
+
+def _as_poses(robot_xy, robot_theta, ball_xy):
+    return (np.asarray(robot_xy, dtype=float).reshape(-1, 2), np.asarray(robot_theta, dtype=float).reshape(-1),
+            np.asarray(ball_xy, dtype=float).reshape(-1, 2))
+
+
+def project_features(robot_xy, robot_theta, ball_xy, fp: FieldParams, cam: CameraParams,
+                     sp: StateParams) -> dict[str, np.ndarray]:
+    """Exact pinhole features of ball and goal for poses (vectorised over N fields)."""
+    half_w = cam.width / 2.0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        raw = _project(*_as_poses(robot_xy, robot_theta, ball_xy), fp, cam, sp)
+        ball_seen, goal_seen = raw.seen[0].copy(), raw.seen[1].copy()
+        (u1, u2), (h1, h2), hmax = raw.goal_u, raw.goal_h, raw.size[1]
+        ball_side, goal_side = raw.sides()
+        return {
+            "ball_seen": ball_seen,
+            "ball_x": np.where(ball_seen, raw.ball_u / half_w, 0.0),
+            "ball_d": np.where(ball_seen, 2.0 * raw.size[0], 0.0),
+            "goal_seen": goal_seen,
+            "goal_x": np.where(goal_seen, (u1 + u2) / (2.0 * half_w), 0.0),
+            "goal_h": np.where(goal_seen, hmax, 0.0),
+            "goal_o": np.where(goal_seen, (h2 - h1) / np.where(hmax > 0, hmax, 1.0), 0.0),
+            # the true side of each object, used only to seed the lost-side memory at a reset
+            "ball_side": ball_side.copy(),
+            "goal_side": goal_side.copy(),
+        }
 
 
 def _three_way(value, low, high):
@@ -148,6 +200,46 @@ def classify(feat: dict[str, np.ndarray], ball_memory: np.ndarray, goal_memory: 
     return (ball * S.N_GOAL + goal).astype(np.int64)
 
 
+_LOST_LEFT = np.array([[S.BALL_LOST_LEFT], [S.GOAL_LOST_LEFT]], dtype=np.uint8)  # right: one more
+
+
+def _classify_projection(raw: _Projection, memory: np.ndarray, sp: StateParams, cam: CameraParams) -> np.ndarray:
+    """``classify(features)`` straight from a ``_Projection``, ball and goal in the rows of
+    one array: the same features (ball_x = u / half_w, ...) against the same limits, so
+    the same states; ``memory`` (2, N) int8, rows ball and goal, is updated in place
+    (tests/test_mapper.py holds this equal to ``classify``)."""
+    half_w = cam.width / 2.0
+    split = sp.position_split
+    u8 = np.uint8
+    seen = raw.seen
+    pos = np.empty(seen.shape)  # image x of ball and goal, normalised
+    np.divide(raw.ball_u, half_w, out=pos[0])
+    np.add(raw.goal_u[0], raw.goal_u[1], out=pos[1])
+    pos[1] /= 2.0 * half_w
+    # position (x >= -split) + (x > split), then size (s < near) + (s < far), where the
+    # ball's diameter 2 r is compared as r against halved limits (exact)
+    code = (pos >= -split).view(u8) + (pos > split).view(u8)
+    code *= 3
+    code += (raw.size < np.array([[sp.ball_near_px / 2.0], [sp.goal_near_px]])).view(u8)
+    code += (raw.size < np.array([[sp.ball_far_px / 2.0], [sp.goal_far_px]])).view(u8)
+    # the goal's orientation: relative height difference of its right and left sides
+    h1, h2 = raw.goal_h
+    hmax = raw.size[1]
+    orient = (h2 - h1) / np.where(hmax > 0, hmax, 1.0)
+    goal = code[1]
+    goal *= 3
+    goal += (orient >= -sp.orientation_split).view(u8)
+    goal += (orient > sp.orientation_split).view(u8)
+    # the side each object was last seen on (paper 4.1a): right unless x < 0; lost objects
+    # take the lost-into-left/right state of their memory
+    np.copyto(memory, 2 * (pos >= 0).view(np.int8) - 1, where=seen)
+    np.copyto(code, (memory >= 0).view(u8) + _LOST_LEFT, where=~seen)
+    state = code[0].astype(np.int64)
+    state *= S.N_GOAL
+    state += goal
+    return state
+
+
 class GeometricMapper:
     """Maps the true poses of N fields to states through the exact pinhole projection.
 
@@ -165,12 +257,30 @@ class GeometricMapper:
         self.fp = field or FieldParams()
         self.cam = camera or CameraParams()
         self.sp = states or StateParams()
-        self.ball_memory = np.ones(n_fields, dtype=np.int8)
-        self.goal_memory = np.ones(n_fields, dtype=np.int8)
-        self.last_features: dict[str, np.ndarray] | None = None
+        self._memory = np.ones((2, n_fields), dtype=np.int8)  # rows: ball, goal (one classify step)
+        self.ball_memory, self.goal_memory = self._memory  # views: change them in place only
+        self._last_features: dict[str, np.ndarray] | None = None
+        self._last_poses = None  # the poses of the last full map(), projected again on demand
+
+    @property
+    def last_features(self) -> dict[str, np.ndarray] | None:
+        """Features of every field at the last full ``map(world)``, computed when first asked
+        for (the dashboard reads field 0 now and then; training never does)."""
+        if self._last_poses is not None:
+            self._last_features = self.features(*self._last_poses)
+            self._last_poses = None
+        return self._last_features
 
     def features(self, robot_xy, robot_theta, ball_xy):
         return project_features(robot_xy, robot_theta, ball_xy, self.fp, self.cam, self.sp)
+
+    def _states(self, robot_xy, robot_theta, ball_xy, memory, heading=None, seed_memory=False):
+        """States of poses; updates ``memory`` (2, N), seeded first from the true sides if asked."""
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            raw = _project(robot_xy, robot_theta, ball_xy, self.fp, self.cam, self.sp, heading)
+            if seed_memory:
+                memory[...] = raw.sides()
+            return _classify_projection(raw, memory, self.sp, self.cam)
 
     def reset(self, world, idx) -> None:
         idx = np.atleast_1d(np.asarray(idx))
@@ -181,29 +291,28 @@ class GeometricMapper:
     def map(self, world, idx=None) -> np.ndarray:
         """States of all fields (or of fields idx); updates their lost-side memory."""
         if idx is None:
-            feat = self.features(world.robot_xy, world.robot_theta, world.ball_xy)
-            self.last_features = feat
-            return classify(feat, self.ball_memory, self.goal_memory, self.sp)
+            self._last_poses = (world.robot_xy.copy(), world.robot_theta.copy(), world.ball_xy.copy())
+            return self._states(world.robot_xy, world.robot_theta, world.ball_xy, self._memory, world.heading())
         idx = np.atleast_1d(np.asarray(idx))
-        feat = self.features(world.robot_xy[idx], world.robot_theta[idx], world.ball_xy[idx])
-        bm, gm = self.ball_memory[idx], self.goal_memory[idx]
-        out = classify(feat, bm, gm, self.sp)
-        self.ball_memory[idx], self.goal_memory[idx] = bm, gm
+        memory = self._memory[:, idx]
+        out = self._states(*_as_poses(world.robot_xy[idx], world.robot_theta[idx], world.ball_xy[idx]), memory)
+        self._memory[:, idx] = memory
         return out
 
     def reset_and_map(self, world, idx) -> np.ndarray:
         """``reset(world, idx)`` then ``map(world, idx)`` with one projection."""
         idx = np.atleast_1d(np.asarray(idx))
-        feat = self.features(world.robot_xy[idx], world.robot_theta[idx], world.ball_xy[idx])
-        bm, gm = feat["ball_side"].copy(), feat["goal_side"].copy()
-        out = classify(feat, bm, gm, self.sp)
-        self.ball_memory[idx], self.goal_memory[idx] = bm, gm
+        memory = np.empty((2, len(idx)), dtype=np.int8)
+        out = self._states(*_as_poses(world.robot_xy[idx], world.robot_theta[idx], world.ball_xy[idx]), memory,
+                           seed_memory=True)
+        self._memory[:, idx] = memory
         return out
 
     def map_poses(self, robot_xy, robot_theta, ball_xy) -> np.ndarray:
         """States of free-standing poses, memory seeded from the true sides (no side effects)."""
-        feat = self.features(robot_xy, robot_theta, ball_xy)
-        return classify(feat, feat["ball_side"].copy(), feat["goal_side"].copy(), self.sp)
+        robot_xy, robot_theta, ball_xy = _as_poses(robot_xy, robot_theta, ball_xy)
+        return self._states(robot_xy, robot_theta, ball_xy, np.empty((2, len(robot_theta)), dtype=np.int8),
+                            seed_memory=True)
 
 
 MAPPERS = ("geometric", "vision")

@@ -91,6 +91,7 @@ class World:
         self.robot_theta = np.full(self.n, math.pi / 2)
         self.ball_xy = np.zeros((self.n, 2))
         self.ball_v = np.zeros((self.n, 2))
+        self._heading = None  # (cos, sin) of robot_theta, shared by step() and the mapper
         self.steps = 0
         for i in range(self.n):
             self.place(i, (0.0, 0.0), math.pi / 2, (0.0, 0.5))
@@ -123,6 +124,8 @@ class World:
         self.space.reindex_shapes_for_body(robot)
         self.robot_xy[i] = (rx, ry)
         self.robot_theta[i] = float(robot_theta)
+        if self._heading is not None:
+            self._heading[0][i], self._heading[1][i] = np.cos(self.robot_theta[i]), np.sin(self.robot_theta[i])
         self.ball_xy[i] = (bx, by)
         self.ball_v[i] = (float(ball_v[0]), float(ball_v[1]))
 
@@ -133,6 +136,12 @@ class World:
             "ball_xy": self.ball_xy.copy(),
             "ball_v": self.ball_v.copy(),
         }
+
+    def heading(self) -> tuple[np.ndarray, np.ndarray]:
+        """(cos, sin) of every robot heading, computed once per step (read-only)."""
+        if self._heading is None:
+            self._heading = (np.cos(self.robot_theta), np.sin(self.robot_theta))
+        return self._heading
 
     # ---------------------------------------------------------------- stepping
     def wheel_velocities(self, left, right):
@@ -153,8 +162,9 @@ class World:
             w = np.where(active, w, 0.0)
         rec = self._set_records
         rr = self._robot_row
-        rec[rr, self._set_v] = v * np.cos(self.robot_theta)
-        rec[rr, self._set_v + 1] = v * np.sin(self.robot_theta)
+        cos, sin = self.heading()
+        rec[rr, self._set_v] = v * cos
+        rec[rr, self._set_v + 1] = v * sin
         rec[rr, self._set_w] = w
         br = self._ball_row
         bv = self.ball_v if active is None else np.where(active[:, None], self.ball_v, 0.0)
@@ -170,6 +180,7 @@ class World:
         pos = self._get_pos
         self.robot_xy = data[rr, pos:pos + 2] - self.offset
         self.robot_theta = np.array(data[rr, self._get_ang])
+        self._heading = None
         self.ball_xy = data[br, pos:pos + 2] - self.offset
         ball_v = data[br, self._get_vel:self._get_vel + 2] * p.ball_friction  # paper 6.1: x0.8 per step (a copy)
         slow = np.einsum("ij,ij->i", ball_v, ball_v) < p.ball_stop_speed ** 2
