@@ -131,7 +131,6 @@ class VisionMapper:
         self._row_weights = np.stack([upper, ~upper]).astype(np.float32)  # sums above / below the horizon
         self._all_cols = np.ones((self.width, 1), np.float32)
         self._mask = np.empty((self.height - hr, self.width), np.uint8)
-        self._blue = np.empty((self.height - hr, self.width), np.uint8)
         self._col_index = np.arange(self.width)
         self._row_index = np.arange(self.height - hr)
         self.noise = None
@@ -194,21 +193,26 @@ class VisionMapper:
         contours, _ = cv2.findContours(m[y:y + h, x:x + w], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         if not contours:
             return None
-        p = max(contours, key=len).reshape(-1, 2).astype(np.float64)
-        px, py = p[:, 0] + x, p[:, 1] + y
-        keep = (px > 0) & (px < self.width - 1) & (py < m.shape[0] - 1)
-        if keep.sum() < 6:
+        p = max(contours, key=len).reshape(-1, 2)  # (x, y) in the crop
+        p = p[(p[:, 0] > -x) & (p[:, 0] < self.width - 1 - x) & (p[:, 1] < m.shape[0] - 1 - y)]
+        if len(p) < 6 or (p.max(0) - p.min(0) < 2).any():
             return None
-        px, py = px[keep], py[keep]
-        if px.max() - px.min() < 2 or py.max() - py.min() < 2:
+        # x^2 + y^2 + D x + E y + F = 0 by least squares, about the points' mean, where
+        # the normal equations for D, E leave F out (sum x = sum y = 0)
+        mean = p.mean(0)
+        a = np.empty((len(p), 3))
+        a[:, :2] = p - mean
+        a[:, 2] = (a[:, :2] ** 2).sum(1)
+        (sxx, sxy, sxz), (_, syy, syz), (_, _, _) = (a.T @ a).tolist()
+        det = sxx * syy - sxy * sxy
+        if det <= 0:
             return None
-        a = np.stack([px, py, np.ones_like(px)], axis=1)
-        sol = np.linalg.lstsq(a, -(px * px + py * py), rcond=None)[0]
-        cx, cy = -sol[0] / 2.0, -sol[1] / 2.0
-        r2 = cx * cx + cy * cy - sol[2]
+        cx, cy = (sxz * syy - syz * sxy) / (2.0 * det), (syz * sxx - sxz * sxy) / (2.0 * det)  # -D/2, -E/2
+        r2 = cx * cx + cy * cy + float(a[:, 2].mean())
         if r2 <= 0:
             return None
-        return cx + 0.5 - self.half_w, cy + 0.5, math.sqrt(r2) + CIRCLE_FIT_OFFSET
+        mx, my = float(mean[0]) + x, float(mean[1]) + y
+        return mx + cx + 0.5 - self.half_w, my + cy + 0.5, math.sqrt(r2) + CIRCLE_FIT_OFFSET
 
     def _measure_goal(self, ball):
         """(seen, x, h, o, uL, uR, tL, tR, bL, bR): see the module docstring."""
@@ -226,8 +230,9 @@ class VisionMapper:
             a, b = (a - self._sat_wall_column) * self._per_sat, b * self._per_sat
         else:  # near: the frame cuts the top edge somewhere; add what the bottom edge says
             heights = (sat - self._sat_wall_column) * self._per_sat
-            cv2.inRange(self._hue_low, GOAL_HUE_MIN, GOAL_HUE_MAX, self._goal_low)
-            a, b = self._fit_near(self._goal_low, x, w, heights, hr - 0.02, ball[4:6] if ball[0] else None)
+            low = cv2.inRange(self._hue_low, GOAL_HUE_MIN, GOAL_HUE_MAX, self._goal_low)
+            counts = cv2.reduce(low[:, x:x + w], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() / 255.0
+            a, b = self._fit_near(counts, x, w, heights, hr - 0.02, ball[4:6] if ball[0] else None)
         tL, tR = a - 0.5 * b, a + (w - 0.5) * b  # at the two side edges
         bL, bR = min(tL * self.goal_ratio, below), min(tR * self.goal_ratio, below)
         tL, tR = min(tL, hr), min(tR, hr)
@@ -237,14 +242,13 @@ class VisionMapper:
         return (True, (uL + uR) / (2.0 * self.half_w), hmax, (hR - hL) / hmax if hmax > 0 else 0.0,
                 uL, uR, tL, tR, bL, bR)
 
-    def _fit_near(self, low, x, w, heights, clip, ball_cols):
+    def _fit_near(self, counts, x, w, heights, clip, ball_cols):
         """The top edge of a near panel, (a, b) as in ``_fit_line``, from the columns
         where the frame does not cut it, and from the bottom edge (scaled by the
         panel's proportions) where neither the frame nor the ball cuts that.
-        ``low``: the goal's 0/255 mask below the horizon; ``ball_cols``: the ball's
-        columns [x0, x1), or None."""
+        ``counts``: the goal's pixels below the horizon in columns x..x+w-1;
+        ``ball_cols``: the ball's columns [x0, x1), or None."""
         below = self.height - self.horizon_row
-        counts = cv2.reduce(low[:, x:x + w], 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() / 255.0
         ok_bottom = counts < below - 0.5
         if ball_cols is not None:
             j0, j1 = max(ball_cols[0] - x, 0), min(ball_cols[1] - x, w)
@@ -336,12 +340,10 @@ class VisionMapper:
         a, b = (a - self._sat_wall_column) * self._per_sat, b * self._per_sat
         near = goal_seen & (span_sat.max(1) >= self._sat_cut)  # the frame cuts the top edge
         for i in np.flatnonzero(near).tolist():
-            blue = self._blue
-            cv2.extractChannel(images[i, hr:], 2, blue)
-            cv2.threshold(blue, 150, 255, cv2.THRESH_BINARY, blue)
             x, wi = int(g0[i]), int(w[i])
+            counts = np.count_nonzero(images[i, hr:, x:x + wi, 2] > 150, axis=0).astype(np.float64)
             heights = (span_sat[i, x:x + wi] - self._sat_wall_column) * self._per_sat
-            a[i], b[i] = self._fit_near(blue, x, wi, heights, hr - 0.02,
+            a[i], b[i] = self._fit_near(counts, x, wi, heights, hr - 0.02,
                                         (int(x0[i]), int(x1[i])) if ball_seen[i] else None)
         tL, tR = a - 0.5 * b, a + (w - 0.5) * b
         bL, bR = np.minimum(tL * self.goal_ratio, below), np.minimum(tR * self.goal_ratio, below)
