@@ -72,17 +72,21 @@ class ActionRunner:
         self.attempt_actions = np.zeros(n, dtype=np.int64)
         self.total_primitives = 0
         self.last_outcome = np.zeros(n, dtype=np.int8)
+        # Eqn 9 once per action: the robot speeds of each primitive (index 4, SS: standing)
+        self._speed, self._turn = world.wheel_velocities(LEFT_COMMAND, RIGHT_COMMAND)
 
-    def place(self, idx, robot_xy, robot_theta, ball_xy, ball_v=None) -> np.ndarray:
-        """Start a new attempt on fields idx at the given poses; returns their states."""
+    def place(self, idx, robot_xy, robot_theta, ball_xy, ball_v=None, start=None) -> np.ndarray:
+        """Start a new attempt on fields idx at the given poses; returns their states.
+        ``start``: (states, memory) the mapper's ``start_states`` gave for these poses,
+        to skip mapping them again."""
         idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
-        robot_xy = np.atleast_2d(robot_xy)
-        ball_xy = np.atleast_2d(ball_xy)
-        robot_theta = np.atleast_1d(robot_theta)
-        for j, i in enumerate(idx):
-            v = (0.0, 0.0) if ball_v is None else np.atleast_2d(ball_v)[j]
-            self.world.place(int(i), robot_xy[j], float(robot_theta[j]), ball_xy[j], v)
-        if hasattr(self.mapper, "reset_and_map"):
+        self.world.place_many(idx, np.atleast_2d(robot_xy), np.atleast_1d(robot_theta), np.atleast_2d(ball_xy),
+                              None if ball_v is None else np.atleast_2d(ball_v))
+        if start is not None:
+            states, memory = start
+            self.mapper.set_memory(idx, memory)
+            self.state[idx] = states
+        elif hasattr(self.mapper, "reset_and_map"):
             self.state[idx] = self.mapper.reset_and_map(self.world, idx)
         else:
             self.mapper.reset(self.world, idx)
@@ -108,27 +112,39 @@ class ActionRunner:
     def step(self) -> ActionEnd:
         """One primitive on every field with an action in flight."""
         active = self.action >= 0
-        a = np.where(active, self.action, 4)  # 4 = SS for idle fields
-        all_active = bool(active.all())
-        frozen_v = None if all_active else self.world.ball_v.copy()
-        outcome = self.world.step(LEFT_COMMAND[a], RIGHT_COMMAND[a], None if all_active else active)
-        if frozen_v is not None:
+        all_active = bool(active.all())  # the usual case: in training every ended action is followed at once
+        if all_active:
+            a = self.action
+            outcome = self.world.drive(self._speed[a], self._turn[a])
+            self.action_primitives += 1
+            self.attempt_primitives += 1
+            self.total_primitives += self.n
+        else:
+            a = np.where(active, self.action, 4)  # 4 = SS for idle fields
+            frozen_v = self.world.ball_v.copy()
+            outcome = self.world.drive(self._speed[a], self._turn[a], active)
             self.world.ball_v[~active] = frozen_v[~active]
-        outcome = np.where(active, outcome, NONE).astype(np.int8)
+            outcome = np.where(active, outcome, NONE).astype(np.int8)
+            self.action_primitives += active
+            self.attempt_primitives += active
+            self.total_primitives += int(active.sum())
         new_state = self.mapper.map(self.world)
-        self.action_primitives += active
-        self.attempt_primitives += active
-        self.total_primitives += int(active.sum())
-        truncated = active & (outcome == NONE) & (self.attempt_primitives >= self.ap.max_primitives_per_attempt)
-        done = active & ((new_state != self.start_state) | (outcome != NONE) | truncated
-                         | (self.action_primitives >= self.ap.max_primitives_per_action))
+        truncated = outcome == NONE
+        truncated &= self.attempt_primitives >= self.ap.max_primitives_per_attempt
+        done = new_state != self.start_state
+        done |= outcome != NONE
+        done |= truncated
+        done |= self.action_primitives >= self.ap.max_primitives_per_action
+        if not all_active:
+            truncated &= active
+            done &= active
         self.state = new_state
         idx = np.flatnonzero(done)
-        end = ActionEnd(idx=idx, state=self.start_state[idx].copy(), action=self.action[idx].copy(),
-                        next_state=new_state[idx].copy(), outcome=outcome[idx], truncated=truncated[idx],
-                        primitives=self.action_primitives[idx].copy())
+        end = ActionEnd(idx=idx, state=self.start_state[idx], action=self.action[idx],
+                        next_state=new_state[idx], outcome=outcome[idx], truncated=truncated[idx],
+                        primitives=self.action_primitives[idx])
         self.action[idx] = -1
-        self.last_outcome[idx] = outcome[idx]
+        self.last_outcome[idx] = end.outcome
         return end
 
     def run_action(self, idx, actions) -> ActionEnd:

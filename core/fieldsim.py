@@ -36,6 +36,9 @@ class FieldSim:
         self.start_mapper = make_mapper("geometric", 1, self.params)
         self.runner = ActionRunner(self.world, self.mapper, self.params)
         self._pool, self._pool_key, self._pool_pos = None, None, 0
+        # the states and memories of the pool's starts, mapped with the pool (plain geometric
+        # mapper only: noise and vision map every start as it is placed)
+        self._pool_starts = None  # (pool they belong to, states, memory)
 
     def draw_starts(self, n: int, key, start_mask):
         """n start situations from a pool drawn in bulk for ``key`` (the LEM stage); the pool
@@ -53,7 +56,14 @@ class FieldSim:
 
     def start_attempts(self, idx, key, start_mask, q=None, eps: float = 1.0) -> None:
         robot, theta, ball = self.draw_starts(len(idx), key, start_mask)
-        self.runner.place(idx, robot, theta, ball)
+        start = None
+        if hasattr(self.mapper, "start_states"):
+            pool = self._pool
+            if self._pool_starts is None or self._pool_starts[0] is not pool:
+                self._pool_starts = (pool, *self.mapper.start_states(*pool))
+            i = self._pool_pos - len(idx)
+            start = (self._pool_starts[1][i:i + len(idx)], self._pool_starts[2][:, i:i + len(idx)])
+        self.runner.place(idx, robot, theta, ball, start=start)
         self.choose(idx, q, eps)
 
     def choose(self, idx, q=None, eps: float = 1.0) -> None:

@@ -310,9 +310,18 @@ class GeometricMapper:
 
     def map_poses(self, robot_xy, robot_theta, ball_xy) -> np.ndarray:
         """States of free-standing poses, memory seeded from the true sides (no side effects)."""
+        return self.start_states(robot_xy, robot_theta, ball_xy)[0]
+
+    def start_states(self, robot_xy, robot_theta, ball_xy) -> tuple[np.ndarray, np.ndarray]:
+        """(states, memory (2, N) int8) that ``reset_and_map`` gives fields placed at these
+        poses: start situations drawn in bulk are mapped in bulk (core/fieldsim.py)."""
         robot_xy, robot_theta, ball_xy = _as_poses(robot_xy, robot_theta, ball_xy)
-        return self._states(robot_xy, robot_theta, ball_xy, np.empty((2, len(robot_theta)), dtype=np.int8),
-                            seed_memory=True)
+        memory = np.empty((2, len(robot_theta)), dtype=np.int8)
+        return self._states(robot_xy, robot_theta, ball_xy, memory, seed_memory=True), memory
+
+    def set_memory(self, idx, memory) -> None:
+        """Set the lost-side memory (2, len(idx)) of fields idx, e.g. from ``start_states``."""
+        self._memory[:, idx] = memory
 
 
 MAPPERS = ("geometric", "vision")

@@ -66,20 +66,26 @@ class World:
             self.ball_bodies.append(ball)
             self.robot_bodies.append(robot)
 
-        # pymunk iterates bodies in its own order: find each body's record row once.
+        # pymunk iterates bodies in its own order (insertion order: ball, robot, ball, ...):
+        # find each body's record row once; evenly spaced rows make strided views of the records
         buf = pb.Buffer()
         pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, buf)
         ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).astype(np.int64)
         row_of = {int(b): r for r, b in enumerate(ids)}
         self._ball_row = self._as_slice(np.array([row_of[b.id] for b in self.ball_bodies]))
         self._robot_row = self._as_slice(np.array([row_of[b.id] for b in self.robot_bodies]))
+        if not (isinstance(self._ball_row, slice) and isinstance(self._robot_row, slice)):
+            raise RuntimeError("pymunk did not keep the bodies in insertion order")
         self._n_bodies = len(ids)
         self._set_records = np.zeros((self._n_bodies, 3))  # vx, vy, w in layout order
         lay = pb.get_body_layout(_SET_FLAGS)
-        self._set_v = lay[pb.BodyFields.VELOCITY][0]
-        self._set_w = lay[pb.BodyFields.ANGULAR_VELOCITY][0]
+        sv, sw = lay[pb.BodyFields.VELOCITY][0], lay[pb.BodyFields.ANGULAR_VELOCITY][0]
+        rec, rr, br = self._set_records, self._robot_row, self._ball_row
+        # views into the records: what step() writes (the balls' angular velocity stays 0)
+        self._set_robot_vx, self._set_robot_vy, self._set_robot_w = rec[rr, sv], rec[rr, sv + 1], rec[rr, sw]
+        self._set_ball_v = rec[br, sv:sv + 2].T  # (2, n): rows vx, vy
         self._set_buf = pb.Buffer()
-        self._set_buf.set_float_buf(self._set_records.reshape(-1))
+        self._set_buf.set_float_buf(rec.reshape(-1))
         lay = pb.get_body_layout(_GET_FLAGS)
         self._get_stride = lay.float_stride
         self._get_pos = lay[pb.BodyFields.POSITION][0]
@@ -87,14 +93,16 @@ class World:
         self._get_vel = lay[pb.BodyFields.VELOCITY][0]
         self._get_buf = pb.Buffer()
 
-        self.robot_xy = np.zeros((self.n, 2))
+        # Poses are stored by coordinate: robot_xy, ball_xy and ball_v are (n, 2) views of
+        # (2, n) rows, so the batch arithmetic runs along contiguous rows of n fields.
+        self._offset_rows = np.ascontiguousarray(self.offset.T)
+        self._set_poses(np.zeros((4, self.n)))
         self.robot_theta = np.full(self.n, math.pi / 2)
-        self.ball_xy = np.zeros((self.n, 2))
-        self.ball_v = np.zeros((self.n, 2))
+        self.ball_v = np.zeros((2, self.n)).T
         self._heading = None  # (cos, sin) of robot_theta, shared by step() and the mapper
         self.steps = 0
-        for i in range(self.n):
-            self.place(i, (0.0, 0.0), math.pi / 2, (0.0, 0.5))
+        self.place_many(np.arange(self.n), np.zeros((self.n, 2)), np.full(self.n, math.pi / 2),
+                        np.tile([0.0, 0.5], (self.n, 1)))
 
     @staticmethod
     def _as_slice(rows: np.ndarray):
@@ -106,28 +114,37 @@ class World:
             return slice(int(rows[0]), int(rows[0]) + step * len(rows), step)
         return rows
 
+    def _set_poses(self, rows: np.ndarray) -> None:
+        """rows (4, n): robot x, robot y, ball x, ball y."""
+        self.robot_xy, self.ball_xy = rows[0:2].T, rows[2:4].T
+
     # ----------------------------------------------------------------- placing
     def place(self, i: int, robot_xy, robot_theta: float, ball_xy, ball_v=(0.0, 0.0)) -> None:
         """Put robot and ball of field i at a pose (field-local coordinates)."""
-        rx, ry = float(robot_xy[0]), float(robot_xy[1])
-        bx, by = float(ball_xy[0]), float(ball_xy[1])
-        ox, oy = self.offset[i]
-        robot = self.robot_bodies[i]
-        robot.position = (ox + rx, oy + ry)
-        robot.angle = float(robot_theta)
-        robot.velocity = (0.0, 0.0)
-        robot.angular_velocity = 0.0
-        ball = self.ball_bodies[i]
-        ball.position = (ox + bx, oy + by)
-        ball.velocity = (float(ball_v[0]), float(ball_v[1]))
-        ball.angular_velocity = 0.0
-        self.space.reindex_shapes_for_body(robot)
-        self.robot_xy[i] = (rx, ry)
-        self.robot_theta[i] = float(robot_theta)
+        self.place_many([i], [robot_xy], [robot_theta], [ball_xy], [ball_v])
+
+    def place_many(self, idx, robot_xy, robot_theta, ball_xy, ball_v=None) -> None:
+        """``place`` for fields idx (distinct) at once; ball_v None: balls at rest."""
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        robot_xy = np.asarray(robot_xy, dtype=float).reshape(-1, 2)
+        robot_theta = np.asarray(robot_theta, dtype=float).reshape(-1)
+        ball_xy = np.asarray(ball_xy, dtype=float).reshape(-1, 2)
+        offset = self.offset[idx]
+        robot_at, ball_at = (offset + robot_xy).tolist(), (offset + ball_xy).tolist()
+        # Velocities are not given to pymunk here: step() sets every body's velocity
+        # before it steps the space (ball_v from self.ball_v).
+        for i, r_at, th, b_at in zip(idx.tolist(), robot_at, robot_theta.tolist(), ball_at):
+            robot = self.robot_bodies[i]
+            robot.position = r_at
+            robot.angle = th
+            self.ball_bodies[i].position = b_at
+            self.space.reindex_shapes_for_body(robot)
+        self.robot_xy[idx] = robot_xy
+        self.robot_theta[idx] = robot_theta
         if self._heading is not None:
-            self._heading[0][i], self._heading[1][i] = np.cos(self.robot_theta[i]), np.sin(self.robot_theta[i])
-        self.ball_xy[i] = (bx, by)
-        self.ball_v[i] = (float(ball_v[0]), float(ball_v[1]))
+            self._heading[0][idx], self._heading[1][idx] = np.cos(robot_theta), np.sin(robot_theta)
+        self.ball_xy[idx] = ball_xy
+        self.ball_v[idx] = 0.0 if ball_v is None else np.asarray(ball_v, dtype=float).reshape(-1, 2)
 
     def poses(self) -> dict[str, np.ndarray]:
         return {
@@ -155,37 +172,43 @@ class World:
         """Advance every field by one primitive (33 ms). left/right: wheel commands
         (-1 back, 0 stop, +1 forward) per field. Fields not ``active`` stand still.
         Returns the outcome code of each field."""
-        p = self.p
         v, w = self.wheel_velocities(left, right)
+        return self.drive(v, w, active)
+
+    def drive(self, v, w, active=None) -> np.ndarray:
+        """``step`` with the robots' forward speed v and turn rate w (Eqn 9) given."""
+        p = self.p
         if active is not None:
             v = np.where(active, v, 0.0)
             w = np.where(active, w, 0.0)
-        rec = self._set_records
-        rr = self._robot_row
         cos, sin = self.heading()
-        rec[rr, self._set_v] = v * cos
-        rec[rr, self._set_v + 1] = v * sin
-        rec[rr, self._set_w] = w
-        br = self._ball_row
-        bv = self.ball_v if active is None else np.where(active[:, None], self.ball_v, 0.0)
-        rec[br, self._set_v] = bv[:, 0]
-        rec[br, self._set_v + 1] = bv[:, 1]
-        rec[br, self._set_w] = 0.0
+        np.multiply(v, cos, out=self._set_robot_vx)
+        np.multiply(v, sin, out=self._set_robot_vy)
+        self._set_robot_w[...] = w
+        self._set_ball_v[...] = (self.ball_v if active is None else np.where(active[:, None], self.ball_v, 0.0)).T
         pb.set_space_bodies(self.space, _SET_FLAGS, self._set_buf)
         self.space.step(p.time_step)
 
         self._get_buf.clear()
         pb.get_space_bodies(self.space, _GET_FLAGS, self._get_buf)
         data = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(-1, self._get_stride)
-        pos = self._get_pos
-        self.robot_xy = data[rr, pos:pos + 2] - self.offset
-        self.robot_theta = np.array(data[rr, self._get_ang])
+        rr, br, pos, vel = self._robot_row, self._ball_row, self._get_pos, self._get_vel
+        rows = np.empty((4, self.n))
+        off_x, off_y = self._offset_rows
+        np.subtract(data[rr, pos], off_x, out=rows[0])
+        np.subtract(data[rr, pos + 1], off_y, out=rows[1])
+        np.subtract(data[br, pos], off_x, out=rows[2])
+        np.subtract(data[br, pos + 1], off_y, out=rows[3])
+        self._set_poses(rows)
+        self.robot_theta = data[rr, self._get_ang].copy()
         self._heading = None
-        self.ball_xy = data[br, pos:pos + 2] - self.offset
-        ball_v = data[br, self._get_vel:self._get_vel + 2] * p.ball_friction  # paper 6.1: x0.8 per step (a copy)
-        slow = np.einsum("ij,ij->i", ball_v, ball_v) < p.ball_stop_speed ** 2
-        ball_v[slow] = 0.0  # no subnormal decay (STYLE.md)
-        self.ball_v = ball_v
+        ball_v = np.empty((2, self.n))
+        np.multiply(data[br, vel], p.ball_friction, out=ball_v[0])  # paper 6.1: x0.8 per step
+        np.multiply(data[br, vel + 1], p.ball_friction, out=ball_v[1])
+        speed2 = ball_v[0] * ball_v[0]
+        speed2 += ball_v[1] * ball_v[1]
+        np.copyto(ball_v, 0.0, where=speed2 < p.ball_stop_speed ** 2)  # no subnormal decay (STYLE.md)
+        self.ball_v = ball_v.T
         self.steps += 1
         return self.outcomes()
 
@@ -193,8 +216,16 @@ class World:
         p = self.p
         h = p.half
         bx, by = self.ball_xy[:, 0], self.ball_xy[:, 1]
-        goal = (by > h) & (np.abs(bx) <= p.goal_width / 2.0)
-        ball_out = (np.abs(bx) > h) | (np.abs(by) > h)
-        robot_out = (np.abs(self.robot_xy[:, 0]) > h) | (np.abs(self.robot_xy[:, 1]) > h)
-        out = np.where(goal, NONE, np.where(ball_out | robot_out, OUT, NONE))
-        return np.where(goal, GOAL, out).astype(np.int8)
+        # out: the ball or the robot centre beyond a line; a goal is out through the goal
+        # line between the posts
+        abs_bx = np.abs(bx)
+        out = abs_bx > h
+        out |= np.abs(by) > h
+        out |= np.abs(self.robot_xy[:, 0]) > h
+        out |= np.abs(self.robot_xy[:, 1]) > h
+        goal = by > h
+        goal &= abs_bx <= p.goal_width / 2.0
+        # GOAL = 2 OUT - 1 where goal (a goal is out too), OUT where only out, NONE elsewhere
+        code = out.view(np.int8) * np.int8(OUT)
+        code -= goal.view(np.int8)
+        return code

@@ -81,3 +81,22 @@ def test_last_features_are_those_of_the_last_full_map():
     assert set(feat) == set(expected)
     for k in expected:
         assert np.array_equal(feat[k], expected[k]), k
+
+
+@pytest.mark.parametrize("curriculum_stage", [None, 1])
+def test_pool_start_states_equal_mapping_the_placed_fields(curriculum_stage):
+    """FieldSim maps its pool of starts in bulk; a field placed from it has the state and
+    memory that mapping it after placing gives."""
+    from core.fieldsim import FieldSim
+    from core.lem import state_sets
+
+    n = 300
+    sim = FieldSim(n, np.random.default_rng(8))
+    mask = None if curriculum_stage is None else state_sets("lem-goal-size")[curriculum_stage - 1]
+    for rounds in range(3):  # the second and third draw from the same pool, further on
+        idx = np.arange(n) if rounds == 0 else np.arange(rounds, n, 7)
+        sim.start_attempts(idx, curriculum_stage or 0, mask)
+        fresh = GeometricMapper(n)
+        assert np.array_equal(sim.runner.state[idx], fresh.reset_and_map(sim.world, idx))
+        assert np.array_equal(sim.mapper.ball_memory[idx], fresh.ball_memory[idx])
+        assert np.array_equal(sim.mapper.goal_memory[idx], fresh.goal_memory[idx])
