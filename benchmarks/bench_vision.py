@@ -1,21 +1,27 @@
 """Vision throughput: camera frames rendered and mapped to states per second, one core.
 
 A frame is one robot's 80x60 view (the default ``CameraParams``): render it with
-OpenCV, convert to HSV, segment ball and goal, measure them and classify. The paper
+OpenCV, segment ball and goal by colour, measure them and classify. The paper
 did this at video rate, 30 frames/s (6.2: 33 ms per step on a MaxVideo 200).
+``VisionMapper.map`` measures up to 64 rendered images at once
+(``VisionMapper.measure_rendered``); ``VisionMapper.measure`` is the same
+measurement on one image through a full RGB -> HSV conversion.
 
 Prints, one line each:
 
 ``bench_vision fps=X ratio_to_30fps=Y wall_fps=W fields=N size=80x60 threads=1``
-    ``VisionMapper.map`` on N fields per call (the per-field Python loop of render and
-    measurement, one ``classify`` for the batch), frames = N x calls. ``fps`` counts
+    ``VisionMapper.map`` on N fields per call (the per-field Python loop of rendering,
+    the batch's measurement, one ``classify``), frames = N x calls. ``fps`` counts
     the process's CPU time (one core's throughput, whatever else runs on the
     machine), ``wall_fps`` the wall clock;
 ``bench_vision_single fps=X ratio_to_30fps=Y wall_fps=W``
     the same with one field per call (a single ``LemSoccer-v0`` environment: the
     batch's one ``classify`` then costs as much as the image work);
 ``bench_vision_render fps=X`` and ``bench_vision_measure fps=X``
-    the two halves on their own;
+    the two halves on their own: ``Camera.render`` image by image, and
+    ``VisionMapper.measure_rendered`` on batches of N images;
+``bench_vision_measure_image fps=X``
+    ``VisionMapper.measure`` image by image (the HSV pipeline, as the dashboard uses it);
 ``bench_vision target_fps=20000 met=true|false``.
 
 Poses come from ``core.starts._sample_focused`` (half of them see the goal, half the
@@ -111,12 +117,19 @@ def main() -> None:
 
     print(f"bench_vision_render fps={_rate(render, len(range(0, m, 8)), args.seconds / 2)[0]:.0f}")
     images = [camera.render(rl[i], tl[i], bl[i]) for i in range(512)]
+    batches = [np.stack(images[i:i + n]) for i in range(0, len(images) - n + 1, n)]
 
     def measure():
+        for b in batches:
+            mapper.measure_rendered(b)
+
+    print(f"bench_vision_measure fps={_rate(measure, n * len(batches), args.seconds / 2)[0]:.0f}")
+
+    def measure_image():
         for im in images:
             mapper.measure(im)
 
-    print(f"bench_vision_measure fps={_rate(measure, len(images), args.seconds / 2)[0]:.0f}")
+    print(f"bench_vision_measure_image fps={_rate(measure_image, len(images), args.seconds / 2)[0]:.0f}")
     print(f"bench_vision target_fps={TARGET_FPS:.0f} met={'true' if fps >= TARGET_FPS else 'false'}")
 
 

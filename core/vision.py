@@ -58,7 +58,7 @@ BATCH_FIELDS = 64
 "chosen: images rendered and measured together (64 images are 0.9 MB, within the L2 cache)."
 BATCH_MIN = 4
 "chosen: below this many poses a call measures image by image (the batch's fixed cost is larger)."
-_BALL_MARK = 32768.0           # the per-pixel table's value for a ball pixel (see _measure_rendered)
+_BALL_MARK = 32768.0           # the per-pixel table's value for a ball pixel (see measure_rendered)
 
 CIRCLE_FIT_OFFSET = 0.47
 "measured: a circle fitted through the centres of a disc's boundary pixels is this much (px) smaller."
@@ -122,7 +122,7 @@ class VisionMapper:
         self._per_sat = 1.0 / (sat_goal - sat_wall)
         self._sat_cut = self._sat_wall_column + (hr - 0.02) / self._per_sat  # column cut by the frame top
         self._sum_weights = np.stack([np.ones(self.width), self._cols])  # sum t, sum j t
-        # for _measure_rendered: the saturation of a pixel (R, G, 200) with R <= G <= 200
+        # for measure_rendered: the saturation of a pixel (R, G, 200) with R <= G <= 200
         # (every pixel above the horizon) depends on R alone; R > 200 is the ball
         sat_of_red = cv2.cvtColor(np.stack([np.arange(256), np.full(256, 200), np.full(256, 200)], axis=1)
                                   .astype(np.uint8)[:, None, :], cv2.COLOR_RGB2HSV)[:, 0, 1]
@@ -264,12 +264,12 @@ class VisionMapper:
             return float(t.mean()), 0.0
         return _fit_line(j, t)
 
-    def _measure_rendered(self, images: np.ndarray) -> np.ndarray:
+    def measure_rendered(self, images: np.ndarray) -> np.ndarray:
         """``measure`` of k images that ``self.camera`` drew, all at once: a (14, k)
         array, one row a key of FEATURE_KEYS + OUTLINE_KEYS, equal to ``measure``
         image by image (tests/test_vision.py checks it value for value).
 
-        ``images`` is a contiguous (k, H, W, 3) array, k <= BATCH_FIELDS. The same
+        ``images`` is a (k, H, W, 3) array, measured BATCH_FIELDS at a time. The same
         measurement, vectorised over the batch, with shortcuts the renderer's colours
         make exact: below the horizon are only the floor (R <= 96, B <= 84), the goal
         (R 30, B 200) and the ball (R 205, B 25), so the ball's hue range is R > 200 and
@@ -282,6 +282,9 @@ class VisionMapper:
         and a sum over at most 80 pixels below the horizon counts its ball pixels as
         its quotient by ``_BALL_MARK`` (the other pixels add at most 80 x 255)."""
         k = images.shape[0]
+        if k > BATCH_FIELDS:
+            return np.concatenate([self.measure_rendered(images[i:i + BATCH_FIELDS])
+                                   for i in range(0, k, BATCH_FIELDS)], axis=1)
         H, W, hr, half_w = self.height, self.width, self.horizon_row, self.half_w
         below = H - hr
         red, value = self._red[:k * H], self._pixel_value[:k * H]
@@ -382,7 +385,7 @@ class VisionMapper:
             for j, i in enumerate(range(i0, i1)):
                 draw(images[j], rl[i], tl[i], bl[i])
             if i1 - i0 >= BATCH_MIN:
-                table[:, i0:i1] = self._measure_rendered(images)
+                table[:, i0:i1] = self.measure_rendered(images)
             else:
                 for j in range(i1 - i0):
                     table[:, i0 + j] = self.measure(images[j])

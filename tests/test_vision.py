@@ -244,6 +244,9 @@ def test_batched_mapper_keeps_every_image_and_maps_subsets():
     assert np.array_equal(m.map(world), expect)
     for i in (0, 37, 64, 69):
         assert np.array_equal(m.image(i), render_camera(robot[i], theta[i], ball[i], P))
+    table = m.measure_rendered(m.last_images)  # more than one batch in one call
+    assert table.shape == (len(FEATURE_KEYS) + len(OUTLINE_KEYS), n)
+    assert np.array_equal(table, np.array([m.measure(im) for im in m.last_images], dtype=float).T)
     before = m.last_images.copy()
     idx = np.array([68, 3, 40, 41, 42, 10])
     world.ball_xy = ball[::-1].copy()
