@@ -195,24 +195,30 @@ class VisionMapper:
             return None
         p = max(contours, key=len).reshape(-1, 2)  # (x, y) in the crop
         p = p[(p[:, 0] > -x) & (p[:, 0] < self.width - 1 - x) & (p[:, 1] < m.shape[0] - 1 - y)]
-        if len(p) < 6 or (p.max(0) - p.min(0) < 2).any():
+        n = len(p)
+        if n < 6:
             return None
-        # x^2 + y^2 + D x + E y + F = 0 by least squares, about the points' mean, where
-        # the normal equations for D, E leave F out (sum x = sum y = 0)
-        mean = p.mean(0)
-        a = np.empty((len(p), 3))
-        a[:, :2] = p - mean
-        a[:, 2] = (a[:, :2] ** 2).sum(1)
-        (sxx, sxy, sxz), (_, syy, syz), (_, _, _) = (a.T @ a).tolist()
+        a = np.empty((n, 4))
+        a[:, 0] = 1.0
+        a[:, 1:3] = p
+        a[:, 3] = (a[:, 1:3] ** 2).sum(1)
+        (_, sx, sy, sz), (_, sxx, sxy, sxz), (_, _, syy, syz), _ = (a.T @ a).tolist()
+        lo, hi = p.min(0).tolist(), p.max(0).tolist()
+        if hi[0] - lo[0] < 2 or hi[1] - lo[1] < 2:
+            return None
+        # x^2 + y^2 + D x + E y + F = 0 by least squares: eliminating F leaves two
+        # equations in the sums about the points' mean; the centre is (-D/2, -E/2)
+        mx, my = sx / n, sy / n
+        sxx, sxy, syy = sxx - sx * mx, sxy - sx * my, syy - sy * my
+        sxz, syz = sxz - mx * sz, syz - my * sz
         det = sxx * syy - sxy * sxy
         if det <= 0:
             return None
-        cx, cy = (sxz * syy - syz * sxy) / (2.0 * det), (syz * sxx - sxz * sxy) / (2.0 * det)  # -D/2, -E/2
-        r2 = cx * cx + cy * cy + float(a[:, 2].mean())
+        cx, cy = (sxz * syy - syz * sxy) / (2.0 * det), (syz * sxx - sxz * sxy) / (2.0 * det)
+        r2 = (cx - mx) ** 2 + (cy - my) ** 2 + sz / n - (mx * mx + my * my)  # F = -sz/n + 2 (cx mx + cy my)
         if r2 <= 0:
             return None
-        mx, my = float(mean[0]) + x, float(mean[1]) + y
-        return mx + cx + 0.5 - self.half_w, my + cy + 0.5, math.sqrt(r2) + CIRCLE_FIT_OFFSET
+        return cx + x + 0.5 - self.half_w, cy + y + 0.5, math.sqrt(r2) + CIRCLE_FIT_OFFSET
 
     def _measure_goal(self, ball):
         """(seen, x, h, o, uL, uR, tL, tR, bL, bR): see the module docstring."""
@@ -318,15 +324,13 @@ class VisionMapper:
         ball_x = u / half_w
         d = np.where(side_cut, 2.0 * rad, np.sqrt(m00 / (255.0 * math.pi)) + rad)
         bottom_cut = ball_seen & (y1 == below)
-        for i in np.flatnonzero(bottom_cut).tolist():
-            m = self._mask
-            cv2.threshold(red[i * H + hr:(i + 1) * H], 200, 255, cv2.THRESH_BINARY, m)
-            ball_x[i], d[i], v[i] = self._ball_cut_by_bottom(m, int(x0[i]), int(y0[i]), int(x1[i] - x0[i]),
-                                                             int(y1[i] - y0[i]))
+        if bottom_cut.any():
+            m, box = self._mask, np.stack([x0, y0, x1 - x0, y1 - y0], axis=1).tolist()
+            for i in np.flatnonzero(bottom_cut).tolist():
+                cv2.threshold(red[i * H + hr:(i + 1) * H], 200, 255, cv2.THRESH_BINARY, m)
+                ball_x[i], d[i], v[i] = self._ball_cut_by_bottom(m, *box[i])
         out[0] = ball_seen
-        out[1] = np.where(ball_seen, ball_x, 0.0)
-        out[2] = np.where(ball_seen, d, 0.0)
-        out[7] = np.where(ball_seen, v, 0.0)
+        out[[1, 2, 7]] = np.where(ball_seen, np.stack([ball_x, d, v]), 0.0)
 
         # the goal: _measure_goal's line through the column heights
         goal_seen = goal_cols.any(1)
@@ -342,12 +346,13 @@ class VisionMapper:
             a = np.where(w > 1, (s_t - b * s_j) / w, s_t)
         a, b = (a - self._sat_wall_column) * self._per_sat, b * self._per_sat
         near = goal_seen & (span_sat.max(1) >= self._sat_cut)  # the frame cuts the top edge
-        for i in np.flatnonzero(near).tolist():
-            x, wi = int(g0[i]), int(w[i])
-            counts = np.count_nonzero(images[i, hr:, x:x + wi, 2] > 150, axis=0).astype(np.float64)
-            heights = (span_sat[i, x:x + wi] - self._sat_wall_column) * self._per_sat
-            a[i], b[i] = self._fit_near(counts, x, wi, heights, hr - 0.02,
-                                        (int(x0[i]), int(x1[i])) if ball_seen[i] else None)
+        if near.any():
+            spans = np.stack([g0, w, ball_seen, x0, x1], axis=1).tolist()
+            for i in np.flatnonzero(near).tolist():
+                x, wi, ball_in_view, bx0, bx1 = spans[i]
+                counts = np.add.reduce(images[i, hr:, x:x + wi, 2] > 150, axis=0, dtype=np.float64)
+                heights = (span_sat[i, x:x + wi] - self._sat_wall_column) * self._per_sat
+                a[i], b[i] = self._fit_near(counts, x, wi, heights, hr - 0.02, (bx0, bx1) if ball_in_view else None)
         tL, tR = a - 0.5 * b, a + (w - 0.5) * b
         bL, bR = np.minimum(tL * self.goal_ratio, below), np.minimum(tR * self.goal_ratio, below)
         tL, tR = np.minimum(tL, hr), np.minimum(tR, hr)
@@ -357,9 +362,8 @@ class VisionMapper:
             o = np.where(hmax > 0, (hR - hL) / hmax, 0.0)
         uL, uR = g0 - half_w, g1 - half_w
         out[3] = goal_seen
-        for row, val in ((4, (uL + uR) / (2.0 * half_w)), (5, hmax), (6, o), (8, uL), (9, uR),
-                         (10, tL), (11, tR), (12, bL), (13, bR)):
-            out[row] = np.where(goal_seen, val, 0.0)
+        out[[4, 5, 6, 8, 9, 10, 11, 12, 13]] = np.where(
+            goal_seen, np.stack([(uL + uR) / (2.0 * half_w), hmax, o, uL, uR, tL, tR, bL, bR]), 0.0)
         return out
 
     # ------------------------------------------------------------- features
