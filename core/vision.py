@@ -30,6 +30,12 @@ and that the ball rests on the floor, seen by a level camera:
   (a near goal), the bottom edge is measured too, in the columns where neither
   the frame nor the ball cuts it.
 
+``measure`` runs this pipeline on any one RGB image. ``features`` (hence ``map``)
+draws ``BATCH_FIELDS`` images at a time and measures them together with
+``measure_rendered``: the same measurement, vectorised over the batch, with colour
+shortcuts that are exact on what ``core.camera`` draws, equal to ``measure`` value
+for value (tests/test_vision.py).
+
 Noise and delay (paper 7b, ``core.noise``) are options: ``VisionMapper(n, params,
 noise="paper", delay_frames=2, rng=generator)``.
 """
@@ -55,7 +61,7 @@ GOAL_HUE_MIN = 104
 GOAL_HUE_MAX = 130
 
 BATCH_FIELDS = 64
-"chosen: images rendered and measured together (64 images are 0.9 MB, within the L2 cache)."
+"chosen: images rendered and measured together (measured: 64 a batch beat 16 and 32 by 15-30%)."
 BATCH_MIN = 4
 "chosen: below this many poses a call measures image by image (the batch's fixed cost is larger)."
 _BALL_MARK = 32768.0           # the per-pixel table's value for a ball pixel (see measure_rendered)
