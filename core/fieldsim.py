@@ -15,9 +15,12 @@ from .actions import N_ACTIONS, ActionRunner
 from .mapper import make_mapper
 from .params import Params
 from .starts import sample_anywhere, sample_in_states
-from .world import GOAL, OUT, World
+from .world import GOAL, NONE, OUT, World
 
 POOL_SIZE = 2048
+_NO_CODES = np.zeros(0, dtype=np.int8)
+_ATTEMPT_CODE = np.zeros(3, dtype=np.int8)  # attempt code by outcome: 1 goal, 2 out, 3 timeout (no outcome)
+_ATTEMPT_CODE[[GOAL, OUT, NONE]] = 1, 2, 3
 
 
 class FieldSim:
@@ -55,6 +58,11 @@ class FieldSim:
         return tuple(a[i:i + n] for a in self._pool)
 
     def start_attempts(self, idx, key, start_mask, q=None, eps: float = 1.0) -> None:
+        self.place_starts(idx, key, start_mask)
+        self.choose(idx, q, eps)
+
+    def place_starts(self, idx, key, start_mask) -> None:
+        """Place fields idx at the next starts of the pool."""
         robot, theta, ball = self.draw_starts(len(idx), key, start_mask)
         start = None
         if hasattr(self.mapper, "start_states"):
@@ -64,28 +72,35 @@ class FieldSim:
             i = self._pool_pos - len(idx)
             start = (self._pool_starts[1][i:i + len(idx)], self._pool_starts[2][:, i:i + len(idx)])
         self.runner.place(idx, robot, theta, ball, start=start)
-        self.choose(idx, q, eps)
 
     def choose(self, idx, q=None, eps: float = 1.0) -> None:
+        self.runner.begin(idx, self.behaviour(idx, q, eps))
+
+    def behaviour(self, idx, q=None, eps: float = 1.0) -> np.ndarray:
+        """The next action of fields idx: random, or greedy on q with probability 1 - eps."""
         a = self.rng.integers(N_ACTIONS, size=len(idx))
         if eps < 1.0 and q is not None:
             greedy = self.rng.random(len(idx)) >= eps
             if greedy.any():
                 a[greedy] = np.argmax(q[self.runner.state[idx[greedy]]], axis=1)
-        self.runner.begin(idx, a)
+        return a
 
     def step(self, key, start_mask, q=None, eps: float = 1.0):
         """One primitive everywhere. Returns (ActionEnd, attempt outcome codes) where codes
         are 1 goal, 2 out, 3 timeout for the attempts that ended."""
         end = self.runner.step()
-        codes = np.zeros(0, dtype=np.int8)
+        codes = _NO_CODES
         if len(end.idx):
             over = end.attempt_over
             if over.any():
-                o = end.outcome[over]
-                codes = np.where(o == GOAL, 1, np.where(o == OUT, 2, 3)).astype(np.int8)
-                self.start_attempts(end.idx[over], key, start_mask, q, eps)
-            cont = end.idx[~over]
-            if len(cont):
-                self.choose(cont, q, eps)
+                codes = _ATTEMPT_CODE[end.outcome[over]]
+                starting, cont = end.idx[over], end.idx[~over]
+                self.place_starts(starting, key, start_mask)
+                # the generator is drawn from as choose(starting), choose(cont) would
+                actions = [self.behaviour(starting, q, eps)]
+                if len(cont):
+                    actions.append(self.behaviour(cont, q, eps))
+                self.runner.begin(np.concatenate([starting, cont]), np.concatenate(actions))
+            else:
+                self.choose(end.idx, q, eps)
         return end, codes
