@@ -200,6 +200,8 @@ def classify(feat: dict[str, np.ndarray], ball_memory: np.ndarray, goal_memory: 
     return (ball * S.N_GOAL + goal).astype(np.int64)
 
 
+_BLOCK = 4096  # poses projected at once when many are mapped (start pools): temporaries stay small
+
 _LOST_LEFT = np.array([[S.BALL_LOST_LEFT], [S.GOAL_LOST_LEFT]], dtype=np.uint8)  # right: one more
 
 
@@ -316,8 +318,13 @@ class GeometricMapper:
         """(states, memory (2, N) int8) that ``reset_and_map`` gives fields placed at these
         poses: start situations drawn in bulk are mapped in bulk (core/fieldsim.py)."""
         robot_xy, robot_theta, ball_xy = _as_poses(robot_xy, robot_theta, ball_xy)
-        memory = np.empty((2, len(robot_theta)), dtype=np.int8)
-        return self._states(robot_xy, robot_theta, ball_xy, memory, seed_memory=True), memory
+        n = len(robot_theta)
+        memory = np.empty((2, n), dtype=np.int8)
+        states = np.empty(n, dtype=np.int64)
+        for i in range(0, n, _BLOCK):  # blocks that stay in the cache (the same values)
+            j = slice(i, i + _BLOCK)
+            states[j] = self._states(robot_xy[j], robot_theta[j], ball_xy[j], memory[:, j], seed_memory=True)
+        return states, memory
 
     def set_memory(self, idx, memory) -> None:
         """Set the lost-side memory (2, len(idx)) of fields idx, e.g. from ``start_states``."""
