@@ -116,6 +116,7 @@ class World:
 
     def _set_poses(self, rows: np.ndarray) -> None:
         """rows (4, n): robot x, robot y, ball x, ball y."""
+        self._rows = rows
         self.robot_xy, self.ball_xy = rows[0:2].T, rows[2:4].T
 
     # ----------------------------------------------------------------- placing
@@ -215,16 +216,12 @@ class World:
     def outcomes(self) -> np.ndarray:
         p = self.p
         h = p.half
-        bx, by = self.ball_xy[:, 0], self.ball_xy[:, 1]
-        # out: the ball or the robot centre beyond a line; a goal is out through the goal
+        dist = np.abs(self._rows)  # |robot x|, |robot y|, |ball x|, |ball y|
+        # out: the robot centre or the ball beyond a line; a goal is out through the goal
         # line between the posts
-        abs_bx = np.abs(bx)
-        out = abs_bx > h
-        out |= np.abs(by) > h
-        out |= np.abs(self.robot_xy[:, 0]) > h
-        out |= np.abs(self.robot_xy[:, 1]) > h
-        goal = by > h
-        goal &= abs_bx <= p.goal_width / 2.0
+        out = np.logical_or.reduce(dist > h, axis=0)
+        goal = self._rows[3] > h
+        goal &= dist[2] <= p.goal_width / 2.0
         # GOAL = 2 OUT - 1 where goal (a goal is out too), OUT where only out, NONE elsewhere
         code = out.view(np.int8) * np.int8(OUT)
         code -= goal.view(np.int8)

@@ -129,3 +129,23 @@ def test_stop_stop_ends_at_the_cap():
     assert ACTION_LABELS[4] == "SS"
     assert end.primitives[0] == r.ap.max_primitives_per_action
     assert end.next_state[0] == end.state[0]
+
+
+def test_outcomes_follow_the_rule_on_and_around_the_lines():
+    """GOAL where the ball crossed the goal line between the posts, else OUT where the
+    ball or the robot centre is beyond a line, else NONE; also exactly on the lines."""
+    n = 3000
+    w = World(n)
+    h, g = P.half, P.goal_width / 2.0
+    rng = np.random.default_rng(2)
+    edges = [h, -h, g, -g, np.nextafter(h, 9.0), np.nextafter(-h, -9.0), np.nextafter(g, 9.0)]
+    values = np.concatenate([rng.uniform(-1.7, 1.7, 4 * n), np.repeat(edges, n // 4)])
+    robot, ball = rng.choice(values, (n, 2)), rng.choice(values, (n, 2))
+    for i in range(n):
+        w.place(i, robot[i], 0.0, ball[i])
+    goal = (ball[:, 1] > h) & (np.abs(ball[:, 0]) <= g)
+    out = (np.abs(ball) > h).any(axis=1) | (np.abs(robot) > h).any(axis=1)
+    expected = np.where(goal, GOAL, np.where(out, OUT, NONE))
+    got = w.outcomes()
+    assert got.dtype == np.int8 and np.array_equal(got, expected)
+    assert {NONE, GOAL, OUT} <= set(got.tolist())
