@@ -48,7 +48,7 @@ class _Projection:
     part's left and right ends; ``lateral`` the camera x of ball, left and right post.
     Entries of objects not seen may hold anything (even inf or nan): every user masks them."""
 
-    __slots__ = ("seen", "size", "ball_u", "goal_u", "goal_h", "lateral")
+    __slots__ = ("seen", "size", "ball_u", "goal_u", "goal_h", "lateral", "heights_positive")
 
     def sides(self) -> np.ndarray:
         """(2, N) int8: the true side (-1 left, +1 right) of ball and goal (their lateral x)."""
@@ -139,6 +139,7 @@ def _project(robot_xy, theta, ball_xy, fp: FieldParams, cam: CameraParams, sp: S
     goal_seen &= (u12[1] - u12[0]) >= sp.min_visible_px
     np.maximum(h12[0], h12[1], out=raw.size[1])
     raw.goal_u, raw.goal_h = u12, h12
+    raw.heights_positive = top > 0 and cam.height > 0 and f > 0  # both terms of h12 > 0 at finite z
     return raw
 
 
@@ -227,15 +228,25 @@ def _classify_projection(raw: _Projection, memory: np.ndarray, sp: StateParams, 
     # the goal's orientation: relative height difference of its right and left sides
     h1, h2 = raw.goal_h
     hmax = raw.size[1]
-    orient = (h2 - h1) / np.where(hmax > 0, hmax, 1.0)
+    if raw.heights_positive:  # then every seen goal has hmax > 0: no guard needed
+        orient = (h2 - h1) / hmax
+    else:
+        orient = (h2 - h1) / np.where(hmax > 0, hmax, 1.0)
     goal = code[1]
     goal *= 3
     goal += (orient >= -sp.orientation_split).view(u8)
     goal += (orient > sp.orientation_split).view(u8)
     # the side each object was last seen on (paper 4.1a): right unless x < 0; lost objects
-    # take the lost-into-left/right state of their memory
-    np.copyto(memory, 2 * (pos >= 0).view(np.int8) - 1, where=seen)
-    np.copyto(code, (memory >= 0).view(u8) + _LOST_LEFT, where=~seen)
+    # take the lost-into-left/right state of their memory. Blends (a + m (b - a), m in
+    # {0, 1}; uint8 wraps around exactly) instead of masked copies, which are slower.
+    side = 2 * (pos >= 0).view(np.int8) - 1
+    side -= memory
+    side *= seen.view(np.int8)
+    memory += side
+    lost = (memory >= 0).view(u8) + _LOST_LEFT
+    lost -= code
+    lost *= ~seen
+    code += lost
     state = code[0].astype(np.int64)
     state *= S.N_GOAL
     state += goal

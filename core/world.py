@@ -156,7 +156,8 @@ class World:
         }
 
     def heading(self) -> tuple[np.ndarray, np.ndarray]:
-        """(cos, sin) of every robot heading, computed once per step (read-only)."""
+        """(cos, sin) of every robot heading, computed once per step (read-only; kept
+        up to date by step() and place(), so change poses only through those)."""
         if self._heading is None:
             self._heading = (np.cos(self.robot_theta), np.sin(self.robot_theta))
         return self._heading
@@ -208,7 +209,7 @@ class World:
         np.multiply(data[br, vel + 1], p.ball_friction, out=ball_v[1])
         speed2 = ball_v[0] * ball_v[0]
         speed2 += ball_v[1] * ball_v[1]
-        np.copyto(ball_v, 0.0, where=speed2 < p.ball_stop_speed ** 2)  # no subnormal decay (STYLE.md)
+        ball_v = np.where(speed2 < p.ball_stop_speed ** 2, 0.0, ball_v)  # no subnormal decay (STYLE.md)
         self.ball_v = ball_v.T
         self.steps += 1
         return self.outcomes()
