@@ -27,6 +27,13 @@ def poses(rng, n):
     return robot, theta, ball
 
 
+def placed_world(robot, theta, ball) -> World:
+    w = World(len(theta))
+    for i in range(len(theta)):
+        w.place(i, robot[i], theta[i], ball[i])
+    return w
+
+
 @pytest.mark.parametrize("n", [1, 2, 7, 1024, 5000])
 def test_fast_states_equal_classify_of_features(n):
     rng = np.random.default_rng(n)
@@ -37,9 +44,7 @@ def test_fast_states_equal_classify_of_features(n):
     m = GeometricMapper(n, P.field, P.camera, P.states)
     m.ball_memory[:], m.goal_memory[:] = bm, gm
     expected = classify(feat, bm, gm, P.states)
-    w = World(n)
-    for i in range(n):
-        w.place(i, robot[i], theta[i], ball[i])
+    w = placed_world(robot, theta, ball)
     got = m.map(w)
     assert got.dtype == expected.dtype and np.array_equal(got, expected)
     assert np.array_equal(m.ball_memory, bm) and np.array_equal(m.goal_memory, gm)
@@ -54,10 +59,7 @@ def test_fast_states_equal_classify_of_features(n):
 def test_map_of_some_fields_equals_map_of_all():
     rng = np.random.default_rng(3)
     n = 64
-    w = World(n)
-    robot, theta, ball = sample_anywhere(rng, n)
-    for i in range(n):
-        w.place(i, robot[i], theta[i], ball[i])
+    w = placed_world(*sample_anywhere(rng, n))
     a, b = GeometricMapper(n), GeometricMapper(n)
     a.reset_and_map(w, np.arange(n)), b.reset_and_map(w, np.arange(n))
     idx = np.array([3, 9, 40])
@@ -68,10 +70,7 @@ def test_map_of_some_fields_equals_map_of_all():
 def test_last_features_are_those_of_the_last_full_map():
     rng = np.random.default_rng(4)
     n = 16
-    w = World(n)
-    robot, theta, ball = sample_anywhere(rng, n)
-    for i in range(n):
-        w.place(i, robot[i], theta[i], ball[i])
+    w = placed_world(*sample_anywhere(rng, n))
     m = GeometricMapper(n)
     assert m.last_features is None
     m.map(w)
