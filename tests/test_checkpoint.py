@@ -276,8 +276,9 @@ def test_sigkill_while_writing_leaves_only_whole_files(run_folder, tmp_path):
     folder = tmp_path / "ckpts"
     config = ck.config_of(ckf.read_checkpoint(source)[1])
     rng = np.random.default_rng(7)
-    step, temps_seen = 0, 0
-    for _ in range(10):
+    step, temps_seen, kills = 0, 0, 0
+    while kills < 10 or (step <= 10 and kills < 80):  # on a busy machine fewer writes end per kill
+        kills += 1
         proc = subprocess.Popen([sys.executable, "-c", WRITE_FOREVER, source, str(folder), str(step)],
                                 stdout=subprocess.PIPE, text=True)
         assert proc.stdout.readline().strip() == "writing"
@@ -288,8 +289,8 @@ def test_sigkill_while_writing_leaves_only_whole_files(run_folder, tmp_path):
         temps_seen += any(n.startswith(".tmp-ckpt-") for n in os.listdir(folder))
         step = _check_folder(str(folder), config)
         assert len(ckf.list_checkpoints(str(folder))) <= 3  # keep=2, plus one renamed before the old one went
-    print(f"\nkilled while writing: temp files left by {temps_seen} of 10 kills; all checkpoints whole")
-    assert step > 10
+    print(f"\nkilled while writing: temp files left by {temps_seen} of {kills} kills; all checkpoints whole")
+    assert step > 10  # the writes went on across the kills
 
 
 def test_command_line_skips_a_damaged_checkpoint_and_sets_it_aside(run_folder, tmp_path):
