@@ -81,8 +81,9 @@ def nearest_action(left: float, right: float) -> int:
 
 
 def draw_start_sequence(n: int, seed: int, params: Params):
-    """The first n starts of the fixed evaluation protocol (core/evaluate.py: ball and goal
-    in view), the same for every policy; plain uniform starts if that module is missing."""
+    """The first n starts of the fixed evaluation protocol (core/evaluate.py, its default
+    'paper' set: ball and goal in view, the robot within 30 degrees of behind the ball),
+    the same for every policy; plain uniform starts if that module is missing."""
     try:
         from core.evaluate import draw_starts
     except ImportError:
