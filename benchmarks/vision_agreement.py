@@ -4,12 +4,12 @@ Prints, one line each (a script can read them):
 
 ``vision_agreement sampler=S n=N agreement=A ball_pos=... goal_orient=... ball_seen=... goal_seen=...``
     noise off: the share of N random poses whose vision state equals the geometric
-    state (``core.vision.agreement``), overall and per sub-state, for the samplers
+    state (``core.vision_agreement.agreement``), overall and per sub-state, for the samplers
     ``anywhere`` (``core.starts.sample_anywhere``) and ``focused``
     (``core.starts._sample_focused``), with the shares of poses that see ball and goal;
 ``vision_boundary sampler=S disagreements=K at_boundary=K ...``
     how many of the disagreeing poses a turn of at most 0.5 degree or a move of at most
-    3 cm flips in the geometric mapper too (``core.vision.boundary_check``);
+    3 cm flips in the geometric mapper too (``core.vision_agreement.boundary_check``);
 ``noise_rates mapper=M noise=paper frames=F correct=C completely_wrong=W ...``
     the paper preset along random-policy rollouts (``core.noise.mapping_rates``):
     shares of frames mapped completely correctly / completely wrongly, over all frames
@@ -33,7 +33,7 @@ def main() -> None:
     args = p.parse_args()
 
     from core.noise import mapping_rates
-    from core.vision import BOUNDARY_MOVES_M, BOUNDARY_ROTATIONS_DEG, agreement, boundary_check
+    from core.vision_agreement import BOUNDARY_MOVES_M, BOUNDARY_ROTATIONS_DEG, agreement, boundary_check
 
     for sampler in ("anywhere", "focused"):
         r = agreement(args.poses, seed=args.seed, sampler=sampler)

@@ -11,7 +11,8 @@ from core import states as S
 from core.camera import BALL_RED, GOAL_BLUE, WALL, Camera, annotate, render_camera
 from core.mapper import GeometricMapper, make_mapper, project_features
 from core.params import Params
-from core.vision import FEATURE_KEYS, OUTLINE_KEYS, VisionMapper, agreement, boundary_check
+from core.vision import FEATURE_KEYS, OUTLINE_KEYS, VisionMapper
+from core.vision_agreement import agreement, boundary_check
 from core.world import World
 
 P = Params()
