@@ -56,8 +56,8 @@ def headless(fields: int, workers: int, steps: int) -> float | None:
     return float(json.loads(res.stdout.strip().splitlines()[-1])["steps_per_s"])
 
 
-def start_serve(fields: int, env=None):
-    run_dir = tempfile.mkdtemp(prefix="bench-serve-")  # a fresh run each time: nothing resumed
+def start_serve(fields: int, run_dir: str, env=None):
+    """A serve with its checkpoints in ``run_dir`` (a fresh folder: no earlier run resumed)."""
     proc = subprocess.Popen(lemsoccer("serve", "--port", "0", "--viser-port", "0", "--fields", str(fields),
                                       "--run-dir", run_dir),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
@@ -114,7 +114,8 @@ def sse_client(url: str, stop: threading.Event, counter: list) -> None:
 def serve_round(fields: int, seconds: float, rate: float, warmup: float) -> dict:
     import httpx
 
-    proc, url, viser_url = start_serve(fields)
+    run_dir = tempfile.TemporaryDirectory(prefix="bench-serve-")
+    proc, url, viser_url = start_serve(fields, run_dir.name)
     stop = threading.Event()
     ws_count, sse_count = [0], [0]
     threads = [threading.Thread(target=viser_client, args=(viser_url, stop, ws_count), daemon=True),
@@ -143,17 +144,26 @@ def serve_round(fields: int, seconds: float, rate: float, warmup: float) -> dict
             t1 = time.perf_counter()
     finally:
         stop.set()
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_serve(proc)
+        run_dir.cleanup()
     # the status' step counter is at most one snapshot period old at both ends
     return {"steps_per_s": (s1["steps"] - s0["steps"]) / (t1 - t0), "latencies": latencies,
             "requests": i, "viser_messages": ws_count[0], "sse_events": sse_count[0]}
 
 
+def stop_serve(proc) -> None:
+    """Ctrl-C, as a user stops it; killed if it has not stopped within 15 s."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
 def pct(xs: list[float], p: float) -> float:
+    """The p-th percentile (nearest rank) of xs; nan for no values."""
+    if not xs:
+        return float("nan")
     xs = sorted(xs)
     return xs[min(len(xs) - 1, int(round(p / 100 * (len(xs) - 1))))]
 

@@ -42,7 +42,6 @@ import os
 import re
 import resource
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -50,12 +49,9 @@ import threading
 import time
 
 import httpx
+from bench_serve import camera_hello, lemsoccer, pct, stop_serve  # the same directory
 
 HOST = "127.0.0.1"  # loopback only: this never binds or connects anywhere else
-
-
-def lemsoccer(*args: str) -> list[str]:
-    return [sys.executable, "-m", "app.cli", *args]
 
 
 def start_serve(fields: int, run_dir: str, cpus: set[int] | None = None):
@@ -210,8 +206,6 @@ def viser_client(url: str, end: float, tally: Tally) -> None:
     import viser
     from websockets.sync.client import connect
 
-    from bench_serve import camera_hello
-
     try:
         with connect(url.replace("http://", "ws://"), subprotocols=[f"viser-v{viser.__version__}"],
                      max_size=None) as ws:
@@ -277,21 +271,6 @@ def idle_over(url: str, pid: int, first: int, last: int, timeout: float, samples
     raise RuntimeError(f"the idle server did not reach step {last:,} in {timeout:.0f} s")
 
 
-def stop_serve(proc) -> None:
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(15)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-
-
-def pct(xs: list[float], p: float) -> float:
-    if not xs:
-        return float("nan")
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, int(round(p / 100 * (len(xs) - 1))))]
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--viewers", type=int, default=50)
@@ -310,7 +289,6 @@ def main() -> int:
     args = ap.parse_args()
     here = os.path.dirname(os.path.abspath(__file__))
     os.chdir(os.path.dirname(here))
-    sys.path.insert(0, here)
     import importlib.util
 
     http = "httptools" if importlib.util.find_spec("httptools") else "h11"  # what uvicorn's "auto" takes
