@@ -1,6 +1,8 @@
 """Sweep throughput: tasks per second of `lemsoccer sweep` with 1 and 2 workers.
 
-Prints ``bench_sweep workers=N tasks_per_s=X`` per worker count, then
+Prints ``bench_sweep workers=N tasks_per_s=X task_s=T overhead_s=O`` per worker count
+(T: the tasks' own time summed over their rows, so T growing with N means tasks run
+slower side by side; O: the sweep's wall time beyond T / N), then
 ``bench_sweep speedup_2_over_1=Y target=1.8`` and the machine's 1-minute load before
 and after (other jobs on a 2-core machine take the second worker's core). For
 comparison, ``bench_sweep bare_processes=N tasks_per_s=X``: the same tasks split over N
@@ -22,17 +24,20 @@ import tempfile
 import time
 
 
-def measure(workers: int, tasks: int, engine: str, n_max: int) -> float:
-    from core.sweep import run_sweep
+def measure(workers: int, tasks: int, engine: str, n_max: int) -> tuple[float, float, float]:
+    """(tasks per second, the tasks' own time summed from their rows' ``wall_s``, the
+    sweep's wall time not spent in tasks: pool start, results, CSV, aggregation)."""
+    from core.sweep import TaskStore, run_sweep, tasks_csv
 
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
         rep = run_sweep("fig6", list(range(tasks)), {"n_max": [str(n_max)]}, out=out, engine=engine,
                         workers=workers, plots=False)
         seconds = time.perf_counter() - t0
+        task_s = sum(float(r["wall_s"]) for r in TaskStore(tasks_csv(out, "fig6")).latest().values())
     if rep.failed or rep.ran != tasks:
         raise SystemExit(f"bench_sweep: {len(rep.failed)} of {rep.ran} tasks failed")
-    return tasks / seconds
+    return tasks / seconds, task_s, seconds - task_s / workers
 
 
 def _bare_worker(tasks) -> None:
@@ -73,15 +78,18 @@ def main() -> None:
     args = p.parse_args()
     counts = [int(x) for x in args.workers.split(",")]
     load_before = os.getloadavg()[0]
-    rates: dict[int, float] = {}
+    best: dict[int, tuple[float, float, float]] = {}
     bare: dict[int, float] = {}
     for _ in range(max(1, args.repeat)):
         for w in counts:
-            rates[w] = max(rates.get(w, 0.0), measure(w, args.tasks, args.engine, args.n_max))
+            best[w] = max(best.get(w, (0.0, 0.0, 0.0)), measure(w, args.tasks, args.engine, args.n_max))
             if args.bare:
                 bare[w] = max(bare.get(w, 0.0), measure_bare(w, args.tasks, args.n_max))
+    rates = {w: b[0] for w, b in best.items()}
     for w in counts:
-        print(f"bench_sweep workers={w} tasks_per_s={rates[w]:.3f}", flush=True)
+        rate, task_s, overhead_s = best[w]
+        print(f"bench_sweep workers={w} tasks_per_s={rate:.3f} task_s={task_s:.2f} overhead_s={overhead_s:.2f}",
+              flush=True)
     if 1 in rates and 2 in rates:
         print(f"bench_sweep speedup_2_over_1={rates[2] / rates[1]:.2f} target=1.8")
     for w in bare:

@@ -351,6 +351,8 @@ def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,
     paper: LEM ~ linear, no-LEM ~ exponential in k) plus a diagnostic power law.
     ``lem_schedule_end``: per k, median step of the last LEM shift over the runs that
     passed all k sets before the search ended (None if none did).
+    ``attempts``: {method: [median attempts per k]}, beside the steps (steps per attempt
+    is their ratio).
     ``progress``: optional callable receiving one message per (method, n).
     """
     ns = [int(n) for n in ns]
@@ -361,17 +363,19 @@ def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,
     out: dict = {"k": [depth(n) for n in ns]}
     censored: dict = {}
     median_censored: dict = {}
+    attempts: dict = {}
     for mi, method in enumerate(METHODS):
         if method not in methods:
             continue
-        meds, cens, mcens, sched = [], [], [], []
+        meds, cens, mcens, sched, atts = [], [], [], [], []
         for n in ns:
-            steps, flags, ends = [], [], []
+            steps, flags, ends, tries = [], [], [], []
             for i in range(seeds):
                 ss = np.random.SeedSequence(seed, spawn_key=(n, mi, i))
                 r = search_time(n, method, np.random.Generator(np.random.PCG64(ss)),
                                 max_steps=max_steps, after_last=after_last)
                 steps.append(r["steps"])
+                tries.append(r["attempts"])
                 flags.append(r["censored"])
                 if len(r["shifts"]) == depth(n):  # LEM passed all k sets (step 5: terminate)
                     ends.append(r["shifts"][-1])
@@ -380,10 +384,12 @@ def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,
                 progress(f"{method:6s} n={n:2d} k={depth(n):2d}: median {med:.0f} "
                          f"({sum(flags)}/{seeds} censored) runs={steps}")
             meds.append(med)
+            atts.append(float(np.median(tries)))
             cens.append(int(sum(flags)))
             mcens.append(med >= max_steps)
             sched.append(float(np.median(ends)) if ends else None)
         out[method] = meds
+        attempts[method] = atts
         censored[method] = cens
         median_censored[method] = mcens
         if method == "lem":
@@ -397,6 +403,7 @@ def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,
                         "power": fit_power(kk, yy)}
     out["fits"] = fits
     out["censored"] = censored
+    out["attempts"] = attempts
     out["max_steps"] = int(max_steps)
     out["seeds"] = int(seeds)
     return out

@@ -120,6 +120,9 @@ def test_fig6_shape_lem_beats_fixed_start():
     # seeds 0..7; the gap is only ~1.5x-4x at k = 4)
     assert res["fixed"][-1] > 4 * res["lem"][-1]
     assert res["fixed"][-1] / res["fixed"][0] > res["lem"][-1] / res["lem"][0]
+    for m in gw.METHODS:  # every attempt takes at least one step; more cells, more attempts
+        assert all(1 <= a <= s for a, s in zip(res["attempts"][m], res[m]))
+    assert res["attempts"]["lem"][1] > res["attempts"]["lem"][0]
     again = gw.run_fig6([6], seeds=5, seed=0, max_steps=1_000_000)
     assert again["lem"] == res["lem"][1:]  # a number does not depend on the other sizes
 

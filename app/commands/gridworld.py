@@ -141,6 +141,10 @@ def run(args) -> int:
     ends = ", ".join(f"k={k}: {'-' if e is None else f'{e:.0f}'}"
                      for k, e in zip(res["k"], res["lem_schedule_end"]))
     print(f"LEM schedule end (step of the last shift S_k -> all, median over runs that got there): {ends}")
+    if "lem" in res["attempts"]:
+        per = ", ".join(f"k={k}: {a:.0f} ({s / max(a, 1.0):.1f} steps each)"
+                        for k, a, s in zip(res["k"], res["attempts"]["lem"], res["lem"]))
+        print(f"LEM attempts (median): {per}")
     if any(any(v) for v in res["censored"].values()):
         print("*c: c runs hit the step cap (counted at the cap; a censored median is a lower bound)")
     print("fits (uncensored medians only):")
