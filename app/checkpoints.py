@@ -3,8 +3,8 @@ the last one stopped.
 
 A run folder (``--run-dir``, default runs/serve) holds
 
-* ``checkpoints/ckpt-<step>.npz``: the trainer's plain state (core/checkpoint.py, written
-  by core/checkpoint_files.py's ``CheckpointWriter``: whole or absent, the newest two kept);
+* ``checkpoints/ckpt-<step>.npz``: the trainer's plain state (core/learning/trainer_state.py, written
+  by core/files/checkpoints.py's ``CheckpointWriter``: whole or absent, the newest two kept);
 * ``serve.json``: the dashboard's settings (mode, fields, policy ...: the trainer's config
   alone cannot tell a watch-mode run of 2048 fields from a fast one of 1) and the name of
   the checkpoint they belong to;
@@ -27,10 +27,18 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import ValidationError
 
-from core.checkpoint import check_trainer_state, config_of, pack
-from core.checkpoint_files import CheckpointWriter, find_checkpoint, list_checkpoints, set_aside
-from core.qlearning import atomic_write, load_qtable, save_qtable
-from core.training import Trainer
+from core.files.atomic import atomic_write
+from core.files.checkpoints import (
+    CheckpointWriter,
+    find_checkpoint,
+    list_checkpoints,
+    pack,
+    set_aside,
+)
+from core.files.qtable import load_qtable, save_qtable
+from core.learning.config import TrainConfig
+from core.learning.trainer_state import check_trainer_state
+from core.learning.training import Trainer
 
 from .session import train_config
 from .settings import TrainSettings
@@ -56,7 +64,7 @@ class Resumed:
 def settings_for(meta: dict, saved: dict | None) -> TrainSettings:
     """The dashboard settings of a checkpoint: serve.json's if it belongs to this trainer
     config, else the config's own (fast mode)."""
-    config = config_of(meta)
+    config = TrainConfig.from_state(meta)
     if saved is not None:
         try:
             s = TrainSettings.model_validate(saved)

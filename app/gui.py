@@ -26,14 +26,14 @@ import math
 import numpy as np
 import viser
 
-from core import states as S
-from core.actions import ACTION_LABELS
-from core.qlearning import qtable_npz_bytes
+from core.files.qtable import qtable_npz_bytes
+from core.spaces import states as S
+from core.spaces.actions import ACTION_LABELS
 
 from . import views
-from .uploads import parse_qtable
 from .session import STEP_UNITS
 from .settings import MODES, POLICIES
+from .uploads import parse_qtable
 from .worker import Refused
 
 HEATMAP_CHOICES = ("max", *ACTION_LABELS)

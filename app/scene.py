@@ -13,8 +13,8 @@ import numpy as np
 import viser
 import viser.transforms as tf
 
-from core import states as S
 from core.params import Params
+from core.spaces import states as S
 
 FLOOR_GREEN = (46, 120, 52)
 LINE_WHITE = (245, 245, 245)

@@ -20,12 +20,14 @@ from collections import deque
 
 import numpy as np
 
-from core.actions import LEFT_COMMAND, RIGHT_COMMAND, ActionEnd
-from core.mapper import make_mapper
+from core.learning.config import TrainConfig
+from core.learning.runner import ActionEnd
+from core.learning.training import Trainer
 from core.params import Params
-from core.starts import sample_anywhere
-from core.training import Trainer, TrainConfig
-from core.world import GOAL, NONE, OUT, World
+from core.perception.factory import make_mapper
+from core.sim.starts import sample_anywhere
+from core.sim.world import GOAL, NONE, OUT, World
+from core.spaces.actions import LEFT_COMMAND, RIGHT_COMMAND
 
 from .settings import TrainSettings
 
@@ -55,9 +57,8 @@ def transplant(old: Trainer, new: Trainer) -> None:
     new.q[:] = old.q
     new.curriculum.load_state_dict(old.curriculum.state_dict())
     new.curriculum.last = old.curriculum.last
-    for name in ("primitives", "updates", "attempts", "goals", "outs", "timeouts", "recent_n", "wall_s",
-                 "_next_check"):
-        setattr(new, name, getattr(old, name))
+    new.set_counters({**old.counters(), "next_checkpoint": new.next_checkpoint})
+    new.wall_s = old.wall_s
     new.recent = old.recent.copy()
     new.metrics = old.metrics
     # the first starts were drawn for stage 1 before the stage was carried over
@@ -67,11 +68,11 @@ def transplant(old: Trainer, new: Trainer) -> None:
 
 
 def load_controller(name: str, params: Params):
-    """A baseline controller of core/controllers.py, or ValueError with the reason."""
+    """A baseline controller of core/experiments/controllers.py, or ValueError with the reason."""
     try:
-        from core.controllers import make_controller
+        from core.experiments.controllers import make_controller
     except ImportError as exc:
-        raise ValueError(f"policy {name!r} needs core.controllers, which is not available: {exc}") from None
+        raise ValueError(f"policy {name!r} needs core.experiments.controllers, which is not available: {exc}") from None
     return make_controller(name, params)
 
 
@@ -81,11 +82,11 @@ def nearest_action(left: float, right: float) -> int:
 
 
 def draw_start_sequence(n: int, seed: int, params: Params):
-    """The first n starts of the fixed evaluation protocol (core/evaluate.py, its default
+    """The first n starts of the fixed evaluation protocol (core/experiments/evaluate.py, its default
     'paper' set: ball and goal in view, the robot within 30 degrees of behind the ball),
     the same for every policy; plain uniform starts if that module is missing."""
     try:
-        from core.evaluate import draw_starts
+        from core.experiments.evaluate import draw_starts
     except ImportError:
         return sample_anywhere(np.random.default_rng([seed, 0]), n, params)
     return draw_starts(n, seed, "paper", params)
@@ -93,7 +94,7 @@ def draw_start_sequence(n: int, seed: int, params: Params):
 
 class PolicyPlayer:
     """A fixed policy on one field of its own, no learning: one field of the evaluation
-    loop of core/evaluate.py. Action policies (greedy, uploaded, fuzzy) choose when a
+    loop of core/experiments/evaluate.py. Action policies (greedy, uploaded, fuzzy) choose when a
     state step begins and hold it until the mapped state changes (paper 4.2); the servo
     controllers recompute wheel commands every primitive. Starts follow the evaluation
     protocol's seeded sequence, so after a reset (or a change of policy) every policy
@@ -311,7 +312,7 @@ class Session:
         cur = t.curriculum
         cur.alpha, cur.gamma, cur.dt = config.alpha, config.gamma, config.dt
         if dt_changed:
-            t._next_check = t.updates + config.dt
+            t.next_check = t.updates + config.dt
 
     def load_qtable(self, q: np.ndarray) -> None:
         """An uploaded table becomes the learner's Q-table and the 'uploaded' policy."""

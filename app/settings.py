@@ -13,8 +13,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from core.learning.config import TrainConfig
 from core.params import LearningParams
-from core.training import TrainConfig
 
 from .ports import is_loopback
 

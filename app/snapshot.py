@@ -17,9 +17,9 @@ from functools import cached_property
 
 import numpy as np
 
-from core import states as S
-from core.actions import ACTION_LABELS
-from core.lem import ALL_SEEN
+from core.learning.lem import ALL_SEEN
+from core.spaces import states as S
+from core.spaces.actions import ACTION_LABELS
 
 
 def finite(x):

@@ -1,6 +1,6 @@
 """Q-table uploads: one table format (319 x 9, the state labels, a version) in three
 files, .npz, .csv and .json, told apart by their first bytes and validated as
-core/qlearning.py validates its own .npz (``validate_qtable``: numeric, shape, finite,
+core/files/qtable.py validates its own .npz (``validate_qtable``: numeric, shape, finite,
 labels). Anything else is refused with a ``ValueError`` that says what is wrong; the
 router turns it into a 400 and leaves the running table alone.
 
@@ -23,9 +23,14 @@ import zipfile
 
 import numpy as np
 
-from core import states as S
-from core.actions import ACTION_LABELS
-from core.qlearning import MAX_QTABLE_BYTES, QTABLE_VERSION, load_qtable_bytes, validate_qtable
+from core.files.qtable import (
+    MAX_QTABLE_BYTES,
+    QTABLE_VERSION,
+    load_qtable_bytes,
+    validate_qtable,
+)
+from core.spaces import states as S
+from core.spaces.actions import ACTION_LABELS
 
 FORMATS = ("npz", "csv", "json")
 MAX_UNPACKED_BYTES = 4 * MAX_QTABLE_BYTES

@@ -2,8 +2,8 @@
 camera view (with the detected ball and goal outlined and the mapped state written on
 it), Q(s, .) as bars, and the Q-table as an 11 x 29 heatmap (ball x goal sub-states).
 
-The camera image comes from ``core.camera.render_camera`` and the outlines from the
-vision mapper's measurement of that image (``core.vision``), i.e. what the robot's
+The camera image comes from ``core.perception.camera.render_camera`` and the outlines from the
+vision mapper's measurement of that image (``core.perception.vision``), i.e. what the robot's
 image processing detects; while those modules are missing a plain placeholder is drawn.
 """
 from __future__ import annotations
@@ -12,9 +12,9 @@ import threading
 
 import numpy as np
 
-from core import states as S
-from core.actions import ACTION_LABELS
 from core.params import Params
+from core.spaces import states as S
+from core.spaces.actions import ACTION_LABELS
 
 _lock = threading.Lock()  # the vision measurement reuses scratch buffers
 _measurers: dict = {}
@@ -29,7 +29,7 @@ def _cv2():
 def camera_image(robot_xy, robot_theta, ball_xy, params: Params) -> np.ndarray:
     """The robot's view, RGB uint8 (height_px x width x 3)."""
     try:
-        from core.camera import render_camera
+        from core.perception.camera import render_camera
     except ImportError:
         return placeholder_image(params)
     return render_camera(np.asarray(robot_xy, float), float(robot_theta), np.asarray(ball_xy, float), params)
@@ -45,7 +45,7 @@ def placeholder_image(params: Params) -> np.ndarray:
 def detect(image: np.ndarray, params: Params) -> dict | None:
     """Features and outlines of ball and goal as the vision mapper measures them in image."""
     try:
-        from core.vision import FEATURE_KEYS, OUTLINE_KEYS, VisionMapper
+        from core.perception.vision import FEATURE_KEYS, OUTLINE_KEYS, VisionMapper
     except ImportError:
         return None
     with _lock:
@@ -66,7 +66,7 @@ def camera_view(snapshot, params: Params, scale: int = 4, image: np.ndarray | No
     if snapshot.action >= 0:
         text += f"  {ACTION_LABELS[snapshot.action]}"
     try:
-        from core.camera import annotate
+        from core.perception.camera import annotate
     except ImportError:
         annotate = None
     if annotate is not None:

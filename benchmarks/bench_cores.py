@@ -1,7 +1,7 @@
 """How much a second core gives on this machine, with no sweep code at all (issue: sweeps).
 
 The same work in one process, then in two processes side by side, each timed in its own
-process: the grid-world searches of one Fig 6 sweep task (``core.gridworld.search_time``,
+process: the grid-world searches of one Fig 6 sweep task (``core.experiments.gridworld.search_time``,
 n = 2..8, all three methods, six seeds) and a plain integer loop. If both processes took
 as long as the one alone, two workers would give 2x; what they take instead is the ceiling
 of any two-worker speedup for that work here.
@@ -20,7 +20,7 @@ import time
 def gridworld(seed: int) -> tuple[float, float]:
     import numpy as np
 
-    from core import gridworld as gw
+    from core.experiments import gridworld as gw
 
     t, c = time.perf_counter(), time.process_time()
     for s in range(6):

@@ -15,10 +15,10 @@ import numpy as np
 
 
 def main() -> None:
-    from core import states as S
-    from core.actions import N_ACTIONS
-    from core.controllers import CONTROLLERS, make_controller
-    from core.evaluate import evaluate
+    from core.experiments.controllers import CONTROLLERS, make_controller
+    from core.experiments.evaluate import evaluate
+    from core.spaces import states as S
+    from core.spaces.actions import N_ACTIONS
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--episodes", type=int, default=1000)

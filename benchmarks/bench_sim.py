@@ -15,10 +15,10 @@ import numpy as np
 
 
 def run(fields: int, seconds: float, seed: int = 0) -> float:
-    from core.actions import ActionRunner
-    from core.mapper import GeometricMapper
-    from core.starts import sample_anywhere
-    from core.world import World
+    from core.learning.runner import ActionRunner
+    from core.perception.mapper import GeometricMapper
+    from core.sim.starts import sample_anywhere
+    from core.sim.world import World
 
     rng = np.random.default_rng(seed)
     world = World(fields)

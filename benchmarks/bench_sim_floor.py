@@ -38,8 +38,8 @@ def main() -> None:
     args = ap.parse_args()
     import pymunk.batch as pb
 
-    from core.mapper import GeometricMapper
-    from core.world import _GET_FLAGS, _SET_FLAGS, World
+    from core.perception.mapper import GeometricMapper
+    from core.sim.world import _GET_FLAGS, _SET_FLAGS, World
 
     w = World(1)
     w.place(0, (0.0, 0.0), 1.0, (0.5, 0.5))

@@ -27,7 +27,8 @@ import time
 def measure(workers: int, tasks: int, engine: str, n_max: int) -> tuple[float, float, float]:
     """(tasks per second, the tasks' own time summed from their rows' ``wall_s``, the
     sweep's wall time not spent in tasks: pool start, results, CSV, aggregation)."""
-    from core.sweep import TaskStore, run_sweep, tasks_csv
+    from core.experiments.sweep.run import run_sweep, tasks_csv
+    from core.experiments.sweep.store import TaskStore
 
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
@@ -41,7 +42,7 @@ def measure(workers: int, tasks: int, engine: str, n_max: int) -> tuple[float, f
 
 
 def _bare_worker(tasks) -> None:
-    from core.sweep import run_task
+    from core.experiments.sweep.tasks import run_task
 
     for task in tasks:
         run_task(task)
@@ -52,7 +53,7 @@ def measure_bare(workers: int, tasks: int, n_max: int) -> float:
     (spawned, no pool, no CSV), timed from the first spawn to the last exit."""
     import multiprocessing as mp
 
-    from core.sweep import tasks_for
+    from core.experiments.sweep.tasks import tasks_for
 
     todo = tasks_for("fig6", list(range(tasks)), {"n_max": [str(n_max)]})
     ctx = mp.get_context("spawn")

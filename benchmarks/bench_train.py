@@ -16,7 +16,8 @@ import time
 
 
 def measure(workers: int, fields: int, steps: int, seed: int = 0) -> dict:
-    from core.training import TrainConfig, Trainer
+    from core.learning.config import TrainConfig
+    from core.learning.training import Trainer
 
     t0 = time.perf_counter()
     reached = {}

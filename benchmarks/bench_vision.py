@@ -24,7 +24,7 @@ Prints, one line each:
     ``VisionMapper.measure`` image by image (the HSV pipeline, as the dashboard uses it);
 ``bench_vision target_fps=20000 met=true|false``.
 
-Poses come from ``core.starts._sample_focused`` (half of them see the goal, half the
+Poses come from ``core.sim.starts.sample_focused`` (half of them see the goal, half the
 ball), so the images are not empty.
 
     python benchmarks/bench_vision.py
@@ -72,15 +72,15 @@ def main() -> None:
     import cv2
 
     from core.params import Params
-    from core.starts import _sample_focused
-    from core.vision import VisionMapper
+    from core.perception.vision import VisionMapper
+    from core.sim.starts import sample_focused
 
     cv2.setNumThreads(1)
     params = Params()
     cam = params.camera
     n = args.fields
     batches = 16
-    robot, theta, ball = _sample_focused(np.random.default_rng(args.seed), n * batches, params)
+    robot, theta, ball = sample_focused(np.random.default_rng(args.seed), n * batches, params)
     # the mapper reads only the pose arrays of a world: stand-ins, so no physics is timed
     worlds = [SimpleNamespace(n=n, robot_xy=robot[k * n:(k + 1) * n], robot_theta=theta[k * n:(k + 1) * n],
                               ball_xy=ball[k * n:(k + 1) * n]) for k in range(batches)]

@@ -4,14 +4,14 @@ Prints, one line each (a script can read them):
 
 ``vision_agreement sampler=S n=N agreement=A ball_pos=... goal_orient=... ball_seen=... goal_seen=...``
     noise off: the share of N random poses whose vision state equals the geometric
-    state (``core.vision_agreement.agreement``), overall and per sub-state, for the samplers
-    ``anywhere`` (``core.starts.sample_anywhere``) and ``focused``
-    (``core.starts._sample_focused``), with the shares of poses that see ball and goal;
+    state (``core.perception.agreement.agreement``), overall and per sub-state, for the samplers
+    ``anywhere`` (``core.sim.starts.sample_anywhere``) and ``focused``
+    (``core.sim.starts.sample_focused``), with the shares of poses that see ball and goal;
 ``vision_boundary sampler=S disagreements=K at_boundary=K ...``
     how many of the disagreeing poses a turn of at most 0.5 degree or a move of at most
-    3 cm flips in the geometric mapper too (``core.vision_agreement.boundary_check``);
+    3 cm flips in the geometric mapper too (``core.perception.agreement.boundary_check``);
 ``noise_rates mapper=M noise=paper frames=F correct=C completely_wrong=W ...``
-    the paper preset along random-policy rollouts (``core.noise.mapping_rates``):
+    the paper preset along random-policy rollouts (``core.experiments.table1.mapping_rates``):
     shares of frames mapped completely correctly / completely wrongly, over all frames
     and over those whose true state sees both ball and goal (Table 1's situation);
     the paper (6.2): about 0.60 and 0.15.
@@ -32,8 +32,13 @@ def main() -> None:
     p.add_argument("--primitives", type=int, default=1500, help="frames of the noise rollouts (default 1500)")
     args = p.parse_args()
 
-    from core.noise import mapping_rates
-    from core.vision_agreement import BOUNDARY_MOVES_M, BOUNDARY_ROTATIONS_DEG, agreement, boundary_check
+    from core.experiments.table1 import mapping_rates
+    from core.perception.agreement import (
+        BOUNDARY_MOVES_M,
+        BOUNDARY_ROTATIONS_DEG,
+        agreement,
+        boundary_check,
+    )
 
     for sampler in ("anywhere", "focused"):
         r = agreement(args.poses, seed=args.seed, sampler=sampler)

@@ -7,4 +7,4 @@ import gymnasium as _gym
 __version__ = "0.1.0"
 
 if "LemSoccer-v0" not in _gym.registry:
-    _gym.register(id="LemSoccer-v0", entry_point="core.env:LemSoccerEnv")
+    _gym.register(id="LemSoccer-v0", entry_point="core.learning.env:LemSoccerEnv")

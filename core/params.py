@@ -6,6 +6,8 @@ frozen dataclasses: change them with ``dataclasses.replace`` and pass them in.
 """
 from __future__ import annotations
 
+import ast
+import inspect
 import math
 from dataclasses import dataclass, fields
 from dataclasses import field as _dc_field
@@ -159,8 +161,6 @@ def parameter_table(params: Params = DEFAULT) -> list[tuple[str, object, str]]:
 
 
 def _field_docs(cls) -> dict[str, str]:
-    import ast
-    import inspect
 
     tree = ast.parse(inspect.getsource(cls))
     body = tree.body[0].body

@@ -10,12 +10,12 @@ import math
 import cv2
 import numpy as np
 
-from core import states as S
-from core.camera import annotate, render_camera
-from core.mapper import GeometricMapper
 from core.params import Params
-from core.vision import VisionMapper
-from core.world import World
+from core.perception.camera import annotate, render_camera
+from core.perception.mapper import GeometricMapper
+from core.perception.vision import VisionMapper
+from core.sim.world import World
+from core.spaces import states as S
 
 
 def main() -> None:

@@ -14,8 +14,8 @@ from app.api import create_app
 from app.api.dependencies import get_worker
 from app.services import Services
 from app.settings import ServeSettings, TrainSettings
-from core import states as S
-from core.qlearning import load_qtable_bytes, qtable_npz_bytes
+from core.files.qtable import load_qtable_bytes, qtable_npz_bytes
+from core.spaces import states as S
 
 
 @pytest.fixture

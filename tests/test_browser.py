@@ -74,8 +74,8 @@ def api(url: str, path: str, method: str = "GET", **kw):
 def test_dashboard_end_to_end(serve, tmp_path):
     from playwright.sync_api import expect, sync_playwright
 
-    from core import states as S
-    from core.qlearning import load_qtable_bytes
+    from core.files.qtable import load_qtable_bytes
+    from core.spaces import states as S
 
     url, proc, lines = serve
     with sync_playwright() as p:

@@ -1,4 +1,4 @@
-"""Checkpoints and resume (core/checkpoint.py, core/checkpoint_files.py, lemsoccer train --resume).
+"""Checkpoints and resume (core/learning/trainer_state.py, core/files/checkpoints.py, lemsoccer train --resume).
 
 * a resumed run ends with the Q-table of an uninterrupted run, bit for bit (1 and 2 workers,
   and with sensor noise and delay, whose generator and delay line are saved too);
@@ -21,11 +21,13 @@ import time
 import numpy as np
 import pytest
 
-from core import checkpoint as ck
-from core import checkpoint_files as ckf
+from core.files import checkpoints as ckf
+from core.files.qtable import load_qtable
+from core.learning import sim_state
+from core.learning import trainer_state as ck
+from core.learning.config import TrainConfig
+from core.learning.training import Trainer
 from core.params import Params
-from core.qlearning import load_qtable
-from core.training import TrainConfig, Trainer
 
 
 def _same_run(a: Trainer, b: Trainer) -> None:
@@ -46,13 +48,13 @@ def test_resumed_run_equals_uninterrupted(tmp_path, workers):
     cut.run(steps=120_000, on_checkpoint=writer)  # then "killed": never used again
     steps = [s for s, _ in ckf.list_checkpoints(str(tmp_path))]
     assert len(steps) == 2 and steps[0] >= 100_000 and steps[0] - steps[1] < 50_000 + 64 * config.chunk
-    resumed, path, refused = ckf.resume_trainer(str(tmp_path))
+    resumed, path, refused = Trainer.resume(str(tmp_path))
     assert resumed.primitives == steps[0] and not refused
     resumed.run()
     _same_run(whole, resumed)
     if workers == 1:  # from the older one as well
         os.unlink(path)
-        older, _, _ = ckf.resume_trainer(str(tmp_path))
+        older, _, _ = Trainer.resume(str(tmp_path))
         assert older.primitives == steps[1]
         older.run()
         _same_run(whole, older)
@@ -67,7 +69,7 @@ def test_resume_with_noise_and_delay(tmp_path):
     cut.run(steps=25_000, on_checkpoint=ckf.CheckpointWriter(str(tmp_path)))
     arrays, meta = ckf.read_checkpoint(ckf.list_checkpoints(str(tmp_path))[0][1])
     assert {"sim0.noise_line", "sim0.base_ball_memory"} <= set(arrays) and meta["sims"][0]["noise_rng"]
-    resumed, _, _ = ckf.resume_trainer(str(tmp_path))
+    resumed, _, _ = Trainer.resume(str(tmp_path))
     resumed.run()
     _same_run(whole, resumed)
 
@@ -76,9 +78,9 @@ def test_resume_with_noise_and_delay(tmp_path):
                                      dict(mapper="vision", noise="paper", delay_frames=1)])
 def test_layout_from_config_matches_the_simulation(options):
     t = Trainer(TrainConfig(fields=3, **options))
-    assert ck.layout_of(t.sim) == ck.sim_layout(t.config, 3)
+    assert sim_state.layout_of(t.sim) == sim_state.sim_layout(t.config, 3)
     arrays, meta = t.state_dict()
-    t.load_state_dict(*ck.unpack(ck.pack(arrays, meta)))  # a whole round trip through the checks
+    t.load_state_dict(*ckf.unpack(ckf.pack(arrays, meta)))  # a whole round trip through the checks
     again, _ = t.state_dict()
     assert set(again) == set(arrays) and all(np.array_equal(again[k], arrays[k]) for k in arrays)
 
@@ -185,7 +187,7 @@ def _rewrite(path, change):
     arrays, meta = ckf.read_checkpoint(path)
     change(arrays, meta)
     with open(path, "wb") as fh:
-        fh.write(ckf.npz_bytes(ck.pack(arrays, meta)))
+        fh.write(ckf.npz_bytes(ckf.pack(arrays, meta)))
 
 
 def _truncate(p):
@@ -203,7 +205,7 @@ def _pickled(p):
     arrays, meta = ckf.read_checkpoint(p)
     arrays["q"] = np.array([{"not": "data"}], dtype=object)
     with open(p, "wb") as fh:
-        np.savez(fh, **ck.pack(arrays, meta))  # np.savez pickles object arrays
+        np.savez(fh, **ckf.pack(arrays, meta))  # np.savez pickles object arrays
 
 
 def _bump_version(a, m):
@@ -240,7 +242,7 @@ def _other_config(a, m):
 def test_damaged_newest_checkpoint_falls_back_to_the_previous(run_folder, tmp_path, damage, reason):
     run, newest, previous = _copy(run_folder, tmp_path)
     damage(newest)
-    trainer, path, refused = ckf.resume_trainer(str(run / "checkpoints"))
+    trainer, path, refused = Trainer.resume(str(run / "checkpoints"))
     assert path == previous and trainer.primitives == int(re.search(r"(\d+)\.npz", previous).group(1))
     assert [p for p, _ in refused] == [newest] and reason in refused[0][1], refused
 
@@ -256,10 +258,11 @@ def test_a_small_file_that_unpacks_huge_is_refused(tmp_path, monkeypatch):
 
 WRITE_FOREVER = """
 import sys
-from core import checkpoint as ck
-from core import checkpoint_files as ckf
+from core.learning import sim_state
+from core.learning import trainer_state as ck
+from core.files import checkpoints as ckf
 arrays, meta = ckf.read_checkpoint(sys.argv[1])
-members = ck.pack(arrays, meta)
+members = ckf.pack(arrays, meta)
 writer = ckf.CheckpointWriter(sys.argv[2])
 step = int(sys.argv[3])
 print("writing", flush=True)
@@ -274,7 +277,7 @@ def test_sigkill_while_writing_leaves_only_whole_files(run_folder, tmp_path):
     kills land in a write, and every ckpt-*.npz left is whole."""
     _, source = ckf.list_checkpoints(str(run_folder / "checkpoints"))[0]
     folder = tmp_path / "ckpts"
-    config = ck.config_of(ckf.read_checkpoint(source)[1])
+    config = TrainConfig.from_state(ckf.read_checkpoint(source)[1])
     rng = np.random.default_rng(7)
     step, temps_seen, kills = 0, 0, 0
     while kills < 10 or (step <= 10 and kills < 80):  # on a busy machine fewer writes end per kill
@@ -312,7 +315,7 @@ def test_no_usable_checkpoint_is_a_clear_error(run_folder, tmp_path):
     _truncate(newest)
     _flip_byte(previous)
     with pytest.raises(ValueError, match="no usable checkpoint.*not a readable"):
-        ckf.resume_trainer(str(run / "checkpoints"))
+        Trainer.resume(str(run / "checkpoints"))
     r = subprocess.run(_lemsoccer("--resume", str(run), "--quiet"), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "no usable checkpoint" in r.stderr
     r = subprocess.run(_lemsoccer("--resume", str(tmp_path / "nothing")), capture_output=True, text=True, timeout=60)
@@ -335,7 +338,7 @@ def test_other_params_are_refused(run_folder, tmp_path):
     run, _, _ = _copy(run_folder, tmp_path)
     params = Params(learning=replace(Params().learning, reward_goal=2.0))
     with pytest.raises(ValueError, match="Params"):
-        ckf.resume_trainer(str(run / "checkpoints"), params=params)
+        Trainer.resume(str(run / "checkpoints"), params=params)
 
 
 def test_files_hold_no_pickle_and_a_versioned_header(run_folder):
@@ -346,7 +349,7 @@ def test_files_hold_no_pickle_and_a_versioned_header(run_folder):
             members = {k: z[k] for k in z.files}
         assert all(a.dtype != object for a in members.values())
         meta = json.loads(members["state_json"].tobytes())
-        assert meta["format"] == ck.FORMAT and meta["version"] == ck.VERSION
+        assert meta["format"] == ckf.FORMAT and meta["version"] == ckf.VERSION
         assert meta["config"]["checkpoint_every"] == 10_000
         assert zipfile.is_zipfile(path)
 

@@ -4,13 +4,23 @@ import math
 import numpy as np
 import pytest
 
-from core import states as S
-from core.actions import ACTION_LABELS, ActionRunner, N_ACTIONS
-from core.controllers import (CONTROLLERS, FuzzyController, LearnedController, ServoController, ServoParams,
-                              action_of_wheels, fuzzy_action, make_controller, wheels_of_action)
-from core.mapper import GeometricMapper
+from core.experiments.controllers import (
+    CONTROLLERS,
+    FuzzyController,
+    LearnedController,
+    ServoController,
+    ServoParams,
+    action_of_wheels,
+    fuzzy_action,
+    make_controller,
+    wheels_of_action,
+)
+from core.learning.runner import ActionRunner
 from core.params import Params
-from core.world import World
+from core.perception.mapper import GeometricMapper
+from core.sim.world import World
+from core.spaces import states as S
+from core.spaces.actions import ACTION_LABELS, N_ACTIONS
 
 UP = math.pi / 2  # robot heading towards the goal
 
@@ -84,7 +94,7 @@ def test_learned_rejects_a_wrong_shape_and_needs_a_table():
 
 
 def test_learned_loads_a_qtable_file(tmp_path):
-    from core.qlearning import save_qtable
+    from core.files.qtable import save_qtable
 
     q = np.zeros((S.N_STATES, N_ACTIONS))
     q[:, 7] = 1.0
@@ -145,7 +155,7 @@ def test_servo2_takes_over_when_the_ball_is_between_the_posts():
 
 def test_servo_commands_are_clipped_and_obey_eqn9():
     rng = np.random.default_rng(0)
-    from core.starts import sample_anywhere
+    from core.sim.starts import sample_anywhere
 
     n = 200
     robot, theta, ball_xy = sample_anywhere(rng, n)
@@ -194,7 +204,7 @@ def test_make_controller_names():
 
 @pytest.mark.parametrize("policy", ["fuzzy", "servo1", "servo2"])
 def test_controllers_drive_a_trace(policy):
-    from core.tracing import trace_attempt
+    from core.experiments.table1 import trace_attempt
 
     rows = trace_attempt(seed=1, policy=policy, max_actions=8)
     assert rows and all(r["left"] in "FSB" and r["right"] in "FSB" for r in rows)

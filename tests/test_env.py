@@ -7,7 +7,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import core  # noqa: F401  (registers LemSoccer-v0)
-from core import states as S
+from core.spaces import states as S
 
 
 def test_check_env_clean():

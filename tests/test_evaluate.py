@@ -5,17 +5,25 @@ import math
 import numpy as np
 import pytest
 
-from core import states as S
-from core.actions import N_ACTIONS, ActionRunner
-from core.controllers import LearnedController, make_controller
-from core.evaluate import (TIMEOUT, EvalResult, approach_angle, draw_starts, evaluate, run_batch,
-                           wilson_interval)
-from core.lem import ALL_SEEN
-from core.mapper import GeometricMapper
+from core.experiments.controllers import LearnedController, make_controller
+from core.experiments.evaluate import (
+    TIMEOUT,
+    EvalResult,
+    approach_angle,
+    draw_starts,
+    evaluate,
+    run_batch,
+    wilson_interval,
+)
+from core.learning.lem import ALL_SEEN
+from core.learning.runner import ActionRunner
 from core.params import Params
-from core.world import GOAL, OUT, World
+from core.perception.mapper import GeometricMapper
+from core.sim.world import GOAL, OUT, World
+from core.spaces import states as S
+from core.spaces.actions import N_ACTIONS
 
-HAS_VISION = importlib.util.find_spec("core.vision") is not None
+HAS_VISION = importlib.util.find_spec("core.perception.vision") is not None
 
 
 # ------------------------------------------------------------------ Wilson
@@ -184,14 +192,14 @@ def test_bad_settings_are_refused():
         evaluate(make_controller("random"), episodes=5, mapper="sonar")
 
 
-@pytest.mark.skipif(not HAS_VISION, reason="core.vision (the vision mapper) is not in this tree yet")
+@pytest.mark.skipif(not HAS_VISION, reason="core.perception.vision (the vision mapper) is not in this tree yet")
 def test_vision_mapper_runs():
     res = evaluate(make_controller("fuzzy"), episodes=6, seed=0, mapper="vision", max_primitives=60)
     assert res.episodes == 6
 
 
 # -------------------------------------------------------------------- CLI
-HAS_NOISE = importlib.util.find_spec("core.noise") is not None
+HAS_NOISE = importlib.util.find_spec("core.perception.noise") is not None
 
 
 def main(argv):
@@ -210,8 +218,8 @@ def main(argv):
 
 
 def _hand_q(tmp_path):
-    from core.controllers import fuzzy_action
-    from core.qlearning import save_qtable
+    from core.experiments.controllers import fuzzy_action
+    from core.files.qtable import save_qtable
 
     q = np.zeros((S.N_STATES, N_ACTIONS))
     q[np.arange(S.N_STATES), fuzzy_action(np.arange(S.N_STATES))] = 1.0  # the fuzzy rules as a Q-table
@@ -251,7 +259,7 @@ def test_experiment_registry_is_a_dict_of_functions():
     assert all(callable(f) for f in EXPERIMENTS.values())
 
 
-@pytest.mark.skipif(not HAS_NOISE, reason="core.noise (sensor noise and delay) is not in this tree yet")
+@pytest.mark.skipif(not HAS_NOISE, reason="core.perception.noise (sensor noise and delay) is not in this tree yet")
 def test_delay_changes_what_the_policy_sees():
     c = make_controller("fuzzy")
     a = evaluate(c, episodes=40, seed=0, delay_frames=0, max_primitives=300)
@@ -260,7 +268,7 @@ def test_delay_changes_what_the_policy_sees():
 
 
 def test_final_loops_name_the_cycle_of_a_timed_out_attempt():
-    from core.evaluate import TAIL, final_loops
+    from core.experiments.evaluate import TAIL, final_loops
 
     res = evaluate(make_controller("fuzzy"), episodes=60, seed=0, max_primitives=300)
     f = final_loops(res, top=3)
@@ -268,6 +276,6 @@ def test_final_loops_name_the_cycle_of_a_timed_out_attempt():
     assert 0 <= f["ball_lost"] <= f["timeouts"]
     pairs, count = f["loops"][0]
     assert count >= 1 and 1 <= len(pairs) <= TAIL
-    from core.controllers import fuzzy_action
+    from core.experiments.controllers import fuzzy_action
 
     assert all(a == fuzzy_action([s])[0] for s, a in pairs)  # the recorded actions are the rules'

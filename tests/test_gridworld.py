@@ -1,11 +1,11 @@
-"""Tests for core/gridworld.py (Asada et al. 1996, Section 5.3 / Fig. 6)."""
+"""Tests for core/experiments/gridworld.py (Asada et al. 1996, Section 5.3 / Fig. 6)."""
 import argparse
 import json
 
 import numpy as np
 import pytest
 
-from core import gridworld as gw
+from core.experiments import gridworld as gw
 
 G, P = gw.GAMMA, gw.P_MOVE
 LEFT, RIGHT, UP, DOWN = range(4)

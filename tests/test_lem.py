@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from core import states as S
-from core.lem import ALL_SEEN, Curriculum, delta_q, epsilon_of, state_sets
-from core.mapper import GeometricMapper
+from core.learning.lem import ALL_SEEN, Curriculum, delta_q, epsilon_of, state_sets
 from core.params import Params
-from core.starts import sample_in_states
+from core.perception.mapper import GeometricMapper
+from core.sim.starts import sample_in_states
+from core.spaces import states as S
 
 
 def test_goal_size_sets_partition_the_243_seen_states():

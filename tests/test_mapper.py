@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from core.mapper import GeometricMapper, classify, project_features
 from core.params import Params
-from core.starts import sample_anywhere
-from core.world import World
+from core.perception.mapper import GeometricMapper, classify, project_features
+from core.sim.starts import sample_anywhere
+from core.sim.world import World
 
 P = Params()
 
@@ -86,8 +86,8 @@ def test_last_features_are_those_of_the_last_full_map():
 def test_pool_start_states_equal_mapping_the_placed_fields(curriculum_stage):
     """FieldSim maps its pool of starts in bulk; a field placed from it has the state and
     memory that mapping it after placing gives."""
-    from core.fieldsim import FieldSim
-    from core.lem import state_sets
+    from core.learning.fieldsim import FieldSim
+    from core.learning.lem import state_sets
 
     n = 300
     sim = FieldSim(n, np.random.default_rng(8))

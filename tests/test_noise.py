@@ -6,20 +6,28 @@ import numpy as np
 import pytest
 
 import core  # noqa: F401  (registers LemSoccer-v0)
-from core import states as S
-from core.mapper import GeometricMapper, make_mapper
-from core.noise import NOISE_PRESETS, NoiseModel, NoiseParams, NoisyMapper, mapping_rates, resolve_noise
+from core.experiments.table1 import mapping_rates
 from core.params import Params
-from core.starts import _sample_focused
-from core.vision import VisionMapper
-from core.world import World
+from core.perception.factory import make_mapper
+from core.perception.mapper import GeometricMapper
+from core.perception.noise import (
+    NOISE_PRESETS,
+    NoiseModel,
+    NoiseParams,
+    NoisyMapper,
+    resolve_noise,
+)
+from core.perception.vision import VisionMapper
+from core.sim.starts import sample_focused
+from core.sim.world import World
+from core.spaces import states as S
 
 P = Params()
 NORTH = math.pi / 2
 
 
 def focused_features(n=2000, seed=0):
-    r, t, b = _sample_focused(np.random.default_rng(seed), n, P)
+    r, t, b = sample_focused(np.random.default_rng(seed), n, P)
     return GeometricMapper(n, P.field, P.camera, P.states).features(r, t, b)
 
 
@@ -107,7 +115,7 @@ def test_delay_of_k_frames():
 def test_noise_is_reproducible_from_its_generator():
     def run(seed):
         world = World(8, P.field)
-        r, t, b = _sample_focused(np.random.default_rng(9), 8, P)
+        r, t, b = sample_focused(np.random.default_rng(9), 8, P)
         for i in range(8):
             world.place(i, r[i], t[i], b[i])
         m = make_mapper("geometric", 8, P, noise="paper", rng=np.random.default_rng(seed))
@@ -119,7 +127,7 @@ def test_noise_is_reproducible_from_its_generator():
 
 def test_vision_mapper_takes_noise_and_delay():
     world = World(4, P.field)
-    r, t, b = _sample_focused(np.random.default_rng(10), 4, P)
+    r, t, b = sample_focused(np.random.default_rng(10), 4, P)
     for i in range(4):
         world.place(i, r[i], t[i], b[i])
     m = make_mapper("vision", 4, P, noise="paper", delay_frames=2, rng=np.random.default_rng(0))
@@ -160,7 +168,7 @@ def test_paper_preset_lands_near_table_1():
 
 
 def test_trace_with_vision_and_noise(tmp_path):
-    from core.tracing import trace_attempt
+    from core.experiments.table1 import trace_attempt
 
     rows = trace_attempt(seed=2, mapper="vision", noise="paper", delay_frames=2, max_actions=6,
                          save_frames=str(tmp_path))

@@ -10,10 +10,11 @@ import gymnasium as gym
 import numpy as np
 
 import core  # noqa: F401  (registers LemSoccer-v0)
-from core.controllers import make_controller
-from core.evaluate import evaluate
-from core import gridworld as gw
-from core.training import TrainConfig, Trainer
+from core.experiments import gridworld as gw
+from core.experiments.controllers import make_controller
+from core.experiments.evaluate import evaluate
+from core.learning.config import TrainConfig
+from core.learning.training import Trainer
 
 
 def digest(*arrays) -> str:

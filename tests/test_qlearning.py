@@ -1,9 +1,15 @@
 import numpy as np
 import pytest
 
-from core import states as S
-from core.qlearning import (load_qtable, load_qtable_bytes, new_qtable, q_update, qtable_csv, qtable_json,
-                            qtable_npz_bytes, save_qtable)
+from core.files.qtable import (
+    load_qtable,
+    load_qtable_bytes,
+    qtable_csv,
+    qtable_json,
+    save_qtable,
+)
+from core.learning.qlearning import new_qtable, q_update
+from core.spaces import states as S
 
 
 def test_eqn3_hand_worked():

@@ -10,8 +10,8 @@ import json
 import os
 import re
 import subprocess
-import time
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +23,8 @@ from app.api import create_app
 from app.api.security import require_token
 from app.services import Services
 from app.settings import ServeSettings, TrainSettings
-from core import states as S
-from core.qlearning import load_qtable_bytes, qtable_npz_bytes
+from core.files.qtable import load_qtable_bytes, qtable_npz_bytes
+from core.spaces import states as S
 
 ROOT = Path(__file__).resolve().parents[1]
 TOKEN = "class-token-7f3a9c"
@@ -312,7 +312,7 @@ def stop(proc, lines, sig=None):
 
 
 def newest_checkpoint(run_dir):
-    from core.checkpoint_files import list_checkpoints, read_checkpoint
+    from core.files.checkpoints import list_checkpoints, read_checkpoint
 
     step, path = list_checkpoints(str(run_dir / "checkpoints"))[0]
     arrays, meta = read_checkpoint(path)
@@ -371,7 +371,7 @@ def test_a_restarted_serve_continues_from_its_last_checkpoint(tmp_path):
 def test_resume_in_process_settings_uploads_and_new_experiments(tmp_path):
     from app.checkpoints import SETTINGS_FILE, resume
     from app.commands.serve import open_run
-    from core.checkpoint_files import list_checkpoints
+    from core.files.checkpoints import list_checkpoints
     from core.params import Params
 
     run = str(tmp_path / "run")

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from core import states as S
+from core.spaces import states as S
 
 
 def test_319_states_round_trip():

@@ -5,7 +5,8 @@ import sys
 import numpy as np
 import pytest
 
-from core.training import TrainConfig, Trainer
+from core.learning.config import TrainConfig
+from core.learning.training import Trainer
 
 
 def test_same_seed_same_qtable():

@@ -15,8 +15,15 @@ from app.api import create_app
 from app.services import Services
 from app.settings import ServeSettings, TrainSettings
 from app.uploads import parse_qtable
-from core import states as S
-from core.qlearning import MAX_QTABLE_BYTES, QTABLE_VERSION, load_qtable_bytes, qtable_csv, qtable_json, qtable_npz_bytes
+from core.files.qtable import (
+    MAX_QTABLE_BYTES,
+    QTABLE_VERSION,
+    load_qtable_bytes,
+    qtable_csv,
+    qtable_json,
+    qtable_npz_bytes,
+)
+from core.spaces import states as S
 
 SHAPE = (S.N_STATES, 9)
 TABLE = np.random.default_rng(7).normal(size=SHAPE)

@@ -14,7 +14,7 @@ from app.ports import PortInUse
 from app.settings import TrainSettings
 from app.viewer import ViserDashboard
 from app.worker import TrainingWorker
-from core import states as S
+from core.spaces import states as S
 
 SCENE_NODES = ("/field/floor", "/field/lines", "/field/goal", "/ball", "/robot", "/robot/body", "/robot/camera",
                "/trail", "/robot/label")

@@ -7,13 +7,21 @@ import numpy as np
 import pytest
 
 import core  # noqa: F401  (registers LemSoccer-v0)
-from core import states as S
-from core.camera import BALL_RED, GOAL_BLUE, WALL, Camera, annotate, render_camera
-from core.mapper import GeometricMapper, make_mapper, project_features
 from core.params import Params
-from core.vision import FEATURE_KEYS, OUTLINE_KEYS, VisionMapper
-from core.vision_agreement import agreement, boundary_check
-from core.world import World
+from core.perception.agreement import agreement, boundary_check
+from core.perception.camera import (
+    BALL_RED,
+    GOAL_BLUE,
+    WALL,
+    Camera,
+    annotate,
+    render_camera,
+)
+from core.perception.factory import make_mapper
+from core.perception.mapper import GeometricMapper, project_features
+from core.perception.vision import FEATURE_KEYS, OUTLINE_KEYS, VisionMapper
+from core.sim.world import World
+from core.spaces import states as S
 
 P = Params()
 NORTH = math.pi / 2  # robot at the origin facing the goal: lateral offset = x, depth = y
@@ -53,9 +61,9 @@ def test_image_is_a_camera_view():
 def test_camera_projection_is_the_geometric_one():
     cam = Camera(P)
     rng = np.random.default_rng(0)
-    from core.starts import _sample_focused
+    from core.sim.starts import sample_focused
 
-    r, t, b = _sample_focused(rng, 400, P)
+    r, t, b = sample_focused(rng, 400, P)
     f = project_features(r, t, b, P.field, P.camera, P.states)
     half_w = P.camera.width / 2
     for i in range(len(r)):
@@ -216,9 +224,9 @@ def test_batch_measurement_equals_measuring_image_by_image(sampler):
     measure() is the HSV pipeline on one image. They must agree value for value,
     including the cut ball (circle fit) and the near goal (bottom edge) that the
     batch hands to the per-image helpers."""
-    from core.starts import _sample_focused, sample_anywhere
+    from core.sim.starts import sample_anywhere, sample_focused
 
-    draw = {"anywhere": sample_anywhere, "focused": _sample_focused}[sampler]
+    draw = {"anywhere": sample_anywhere, "focused": sample_focused}[sampler]
     robot, theta, ball = draw(np.random.default_rng(3), 3000, P)
     m = VisionMapper(1, P)
     batch = m.features(robot, theta, ball)
@@ -232,10 +240,10 @@ def test_batch_measurement_equals_measuring_image_by_image(sampler):
 
 
 def test_batched_mapper_keeps_every_image_and_maps_subsets():
-    from core.starts import _sample_focused
+    from core.sim.starts import sample_focused
 
     n = 70  # one full batch and a short one
-    robot, theta, ball = _sample_focused(np.random.default_rng(4), n, P)
+    robot, theta, ball = sample_focused(np.random.default_rng(4), n, P)
     world = SimpleNamespace(n=n, robot_xy=robot, robot_theta=theta, ball_xy=ball)
     m, g = VisionMapper(n, P), GeometricMapper(n, P.field, P.camera, P.states)
     m.reset(world, np.arange(n))

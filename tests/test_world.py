@@ -3,11 +3,12 @@ import math
 import numpy as np
 import pytest
 
-from core.actions import ACTION_LABELS, LEFT_COMMAND, RIGHT_COMMAND, ActionRunner
-from core.mapper import GeometricMapper
+from core.learning.runner import ActionRunner
 from core.params import FieldParams
-from core.starts import sample_anywhere
-from core.world import GOAL, NONE, OUT, World
+from core.perception.mapper import GeometricMapper
+from core.sim.starts import sample_anywhere
+from core.sim.world import GOAL, NONE, OUT, World
+from core.spaces.actions import ACTION_LABELS, LEFT_COMMAND, RIGHT_COMMAND
 
 P = FieldParams()
 

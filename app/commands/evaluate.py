@@ -1,12 +1,12 @@
-"""`lemsoccer evaluate`: one controller on the fixed, seeded evaluation set (core/evaluate.py)."""
+"""`lemsoccer evaluate`: one controller on the fixed, seeded evaluation set (core/experiments/evaluate.py)."""
 from __future__ import annotations
 
 import json
 
 
 def register(sub) -> None:
-    from core.controllers import CONTROLLERS
-    from core.evaluate import START_KINDS
+    from core.experiments.controllers import CONTROLLERS
+    from core.experiments.evaluate import START_KINDS
 
     p = sub.add_parser("evaluate", help="success rate and mean steps of a controller on seeded starts (Table 2)",
                        description=__doc__)
@@ -23,7 +23,7 @@ def register(sub) -> None:
     p.add_argument("--delay-frames", type=int, default=0, help="sensor delay in 33 ms frames (paper 7b: 2)")
     p.add_argument("--max-primitives", type=int, default=None, help="step cap per attempt (default 1000 = 33 s)")
     p.add_argument("--servo-saturation", choices=["clip", "scale"], default=None,
-                   help="servo: clip each wheel (default) or scale both wheels together (core/controllers.py)")
+                   help="servo: clip each wheel (default) or scale both wheels together (core/experiments/controllers.py)")
     p.add_argument("--servo-gain-time", type=float, default=None,
                    help="servo: time unit of k_theta and k_l in s (default 0.033: per video frame)")
     p.add_argument("--loops", type=int, default=0, metavar="N",
@@ -33,8 +33,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from core.controllers import make_controller
-    from core.evaluate import evaluate
+    from core.experiments.controllers import make_controller
+    from core.experiments.evaluate import evaluate
 
     if args.controller == "learned" and not args.qtable:
         raise ValueError("--controller learned needs --qtable FILE (make one with lemsoccer train)")
@@ -42,7 +42,7 @@ def run(args) -> int:
     if args.servo_saturation or args.servo_gain_time:
         from dataclasses import replace
 
-        from core.controllers import ServoParams
+        from core.experiments.controllers import ServoParams
 
         if args.controller not in ("servo1", "servo2"):
             raise ValueError("--servo-* options need --controller servo1 or servo2")
@@ -74,9 +74,9 @@ def run(args) -> int:
 def _print_loops(res, top: int, q=None) -> None:
     import numpy as np
 
-    from core import states as S
-    from core.actions import ACTION_LABELS
-    from core.evaluate import TAIL, final_loops
+    from core.experiments.evaluate import TAIL, final_loops
+    from core.spaces import states as S
+    from core.spaces.actions import ACTION_LABELS
 
     f = final_loops(res, top)
     print(f"timeouts: {f['timeouts']}; with the ball lost during their last {TAIL} state steps: {f['ball_lost']}")

@@ -34,7 +34,7 @@ def _progress(label: str):
 def _load_q(path):
     if not path:
         return None
-    from core.qlearning import load_qtable
+    from core.files.qtable import load_qtable
 
     return load_qtable(path)
 
@@ -54,7 +54,7 @@ def _episodes(args, default: int) -> int:
 
 
 def run_table2(args) -> int:
-    from core import experiments_eval as X
+    from core.experiments import tables as X
 
     res = X.table2(_load_q(args.qtable), _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
                    None if args.quiet else _progress("learned policy"), workers=args.workers)
@@ -68,7 +68,7 @@ def run_table2(args) -> int:
 
 
 def run_delay(args) -> int:
-    from core import experiments_eval as X
+    from core.experiments import tables as X
 
     res = X.delay(_load_q(args.qtable), _load_q(args.qtable_delayed), _episodes(args, 1000), args.seed, args.starts,
                   args.delay_frames, args.steps, args.out, None if args.quiet else _progress("policy"),
@@ -81,7 +81,7 @@ def run_delay(args) -> int:
 
 
 def run_sim2real(args) -> int:
-    from core import experiments_eval as X
+    from core.experiments import tables as X
 
     res = X.sim2real(_load_q(args.qtable), _episodes(args, 500), args.seed, args.starts, args.steps, args.out,
                      None if args.quiet else _progress("policy (geometric mapper)"), workers=args.workers)
@@ -91,7 +91,7 @@ def run_sim2real(args) -> int:
 
 
 def run_gamma(args) -> int:
-    from core import experiments_eval as X
+    from core.experiments import tables as X
 
     gammas = tuple(float(g) for g in args.gammas.split(",") if g.strip())
     if not gammas or not all(0.0 < g < 1.0 for g in gammas):
@@ -106,7 +106,7 @@ def run_gamma(args) -> int:
 
 
 def _run_figure(args, figure: str) -> int:
-    from core import experiments_learning as L
+    from core.experiments import figures as L
 
     steps = 12_000_000 if args.steps is None else args.steps
     last = {}
@@ -148,7 +148,7 @@ EXPERIMENTS = {
 
 
 def register(sub) -> None:
-    from core.evaluate import START_KINDS
+    from core.experiments.evaluate import START_KINDS
 
     p = sub.add_parser("experiment", help="run one of the paper's experiments (CSV + PNG into --out)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -157,7 +157,7 @@ def register(sub) -> None:
     p.add_argument("--episodes", type=int, default=None,
                    help="evaluation attempts per condition (default 1000; sim2real 500)")
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation starts and of training")
-    p.add_argument("--starts", default="paper", choices=START_KINDS, help="evaluation start set (core/evaluate.py): paper (default: seen, within 30 deg of "
+    p.add_argument("--starts", default="paper", choices=START_KINDS, help="evaluation start set (core/experiments/evaluate.py): paper (default: seen, within 30 deg of "
                         "behind the ball), seen, lem or anywhere")
     p.add_argument("--qtable", help="use this Q-table (trained without delay) instead of training one")
     p.add_argument("--qtable-delayed", help="delay: Q-table trained with the delay, instead of training one")

@@ -13,7 +13,7 @@ import math
 import os
 import sys
 
-from core import gridworld as gw
+from core.experiments import gridworld as gw
 
 DEFAULT_SIZES = "2,3,4,5,6,7,8"
 DEFAULT_SEEDS = 7

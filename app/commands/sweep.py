@@ -23,8 +23,8 @@ import time
 
 
 def register(subparsers) -> None:
-    from core.engines import ENGINES
-    from core.sweep import EXPERIMENTS
+    from core.experiments.sweep.engines import ENGINES
+    from core.experiments.sweep.registry import EXPERIMENTS
 
     p = subparsers.add_parser(
         "sweep", help="run an experiment over seeds x parameter grid (process pool or Ray), resumable",
@@ -78,7 +78,7 @@ def progress_bar(stream=sys.stderr):
 
 
 def _grid(args) -> dict:
-    from core.sweep import parse_param
+    from core.experiments.sweep.tasks import parse_param
 
     grid: dict = {}
     for text in args.param:
@@ -90,8 +90,8 @@ def _grid(args) -> dict:
 
 
 _HIDDEN = ("/curve_", "/ci95_lo", "/ci95_hi", "/episodes", "/paper_", "_censored_k")
-# the paper's figure beside ours; it counts steps of 33 ms (core/controllers.py), our mean_time_steps.
-# delay: the paper's sentence has two readings, A and B (core/experiments_eval.py)
+# the paper's figure beside ours; it counts steps of 33 ms (core/experiments/controllers.py), our mean_time_steps.
+# delay: the paper's sentence has two readings, A and B (core/experiments/tables.py)
 _PAPER = {"/success": (("/paper_success", ""), ("/paper_success_a", " (A)"), ("/paper_success_b", " (B)")),
           "/mean_time_steps": (("/paper_steps", ""),)}
 
@@ -123,7 +123,9 @@ def _table(report, swept: list[str]) -> list[str]:
 
 
 def run(args) -> int:
-    from core.sweep import PARAM_PREFIX, get_experiment, parse_seeds, run_sweep
+    from core.experiments.sweep.registry import PARAM_PREFIX, get_experiment
+    from core.experiments.sweep.run import run_sweep
+    from core.experiments.sweep.tasks import parse_seeds
 
     exp = get_experiment(args.experiment)
     if args.list_params:

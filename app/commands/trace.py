@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-
 
 def register(sub) -> None:
     p = sub.add_parser("trace", help="run a policy on one field and print a Table 1 style trace")
@@ -23,7 +21,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from core.tracing import trace_attempt
+    from core.experiments.table1 import trace_attempt
 
     rows = trace_attempt(seed=args.seed, policy=args.policy, mapper=args.mapper, noise=args.noise,
                          delay_frames=args.delay_frames, max_actions=args.max_actions,

@@ -1,7 +1,7 @@
 """`lemsoccer train`: the headless main job (paper 6.1), LEM on goal size by default.
 
 With ``--checkpoint-every N`` (default 5,000,000 steps) the run leaves checkpoints in
-OUT/checkpoints/ (core/checkpoint.py, core/checkpoint_files.py); ``--resume OUT``
+OUT/checkpoints/ (core/learning/trainer_state.py, core/files/checkpoints.py); ``--resume OUT``
 continues from the newest whole one and ends with the same Q-table as an
 uninterrupted run. Each checkpoint rebuilds the pymunk world (about 0.3 s for 2048
 fields), so the interval should span many seconds of training: on 2 cores with 2048
@@ -17,7 +17,7 @@ import time
 
 
 def register(sub) -> None:
-    from core.training import TrainConfig
+    from core.learning.config import TrainConfig
 
     d = TrainConfig()
     p = sub.add_parser("train", help="train a Q-table (LEM on goal size by default)")
@@ -57,25 +57,26 @@ CONFIG_FLAGS = ("curriculum", "steps", "seed", "fields", "mapper", "noise", "del
 
 
 def config_from_args(args):
-    from core.training import TrainConfig
+    from core.learning.config import TrainConfig
 
     return TrainConfig(**{k: getattr(args, k) for k in CONFIG_FLAGS}).validate()
 
 
 def resume_from_args(args):
     """(trainer, checkpoint folder) continuing ``args.resume``; refuses flags that differ from its config."""
-    from core.checkpoint import config_of
-    from core.checkpoint_files import find_checkpoint, resume_trainer, set_aside
+    from core.files.checkpoints import find_checkpoint, set_aside
+    from core.learning.config import TrainConfig
+    from core.learning.training import Trainer
 
     folder = checkpoint_folder(args.resume)
     _, meta, _, _ = find_checkpoint(folder)  # raises with the reasons if none is usable
-    saved = config_of(meta).to_dict()
+    saved = TrainConfig.from_state(meta).to_dict()
     given = {k: getattr(args, k) for k in CONFIG_FLAGS if getattr(args, k) != args.flag_defaults[k]}
     differ = [k for k, v in given.items() if k != "steps" and v != saved[k]]
     if differ:
         raise ValueError("--resume takes its settings from the checkpoint; these flags differ from it: " + ", ".join(
             f"--{k.replace('_', '-')} {given[k]} (checkpoint: {saved[k]})" for k in differ))
-    trainer, path, refused = resume_trainer(folder, steps=given.get("steps"))
+    trainer, path, refused = Trainer.resume(folder, steps=given.get("steps"))
     for bad, why in refused:
         print(f"lemsoccer train: skipped {bad}: {why}", file=sys.stderr)
     set_aside(refused)  # renamed to .refused, so that the next checkpoints do not sort behind them
@@ -85,7 +86,7 @@ def resume_from_args(args):
 
 def checkpoint_folder(run_dir: str) -> str:
     """The checkpoints of a run: DIR/checkpoints/, or DIR itself if it holds ckpt-*.npz files."""
-    from core.checkpoint_files import list_checkpoints
+    from core.files.checkpoints import list_checkpoints
 
     sub = os.path.join(run_dir, "checkpoints")
     if not os.path.isdir(run_dir):
@@ -95,7 +96,7 @@ def checkpoint_folder(run_dir: str) -> str:
 
 def clear_checkpoints(folder: str) -> None:
     """A new run in a folder: the checkpoints of an earlier run there go (they would mix with this one's)."""
-    from core.checkpoint_files import list_checkpoints
+    from core.files.checkpoints import list_checkpoints
 
     old = [p for _, p in list_checkpoints(folder)] if os.path.isdir(folder) else []
     for path in old:
@@ -126,8 +127,8 @@ def progress_bar(total: int, stream=sys.stderr, start: int = 0):
 
 
 def write_outputs(trainer, out: str) -> None:
-    from core import states as S
-    from core.qlearning import atomic_write, qtable_csv, save_qtable
+    from core.files.atomic import atomic_write
+    from core.files.qtable import qtable_csv, save_qtable
 
     os.makedirs(out, exist_ok=True)
     summary = trainer.summary()
@@ -145,7 +146,7 @@ METRIC_COLUMNS = ["step", "updates", "stage", "sum_max_q", "sum_max_q_stage", "d
 def write_metrics_csv(path: str, metrics: list[dict]) -> None:
     import io
 
-    from core.qlearning import atomic_write
+    from core.files.atomic import atomic_write
 
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=METRIC_COLUMNS, extrasaction="ignore")
@@ -156,8 +157,8 @@ def write_metrics_csv(path: str, metrics: list[dict]) -> None:
 
 
 def run(args) -> int:
-    from core.checkpoint_files import CheckpointWriter
-    from core.training import Trainer
+    from core.files.checkpoints import CheckpointWriter
+    from core.learning.training import Trainer
 
     resumed_from = None
     if args.resume:

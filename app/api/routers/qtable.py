@@ -4,7 +4,12 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, HTTPException, Request, Response
 
-from core.qlearning import MAX_QTABLE_BYTES, qtable_csv, qtable_json, qtable_npz_bytes
+from core.files.qtable import (
+    MAX_QTABLE_BYTES,
+    qtable_csv,
+    qtable_json,
+    qtable_npz_bytes,
+)
 
 from ...uploads import parse_qtable, sniff
 from ..dependencies import get_worker, run_command

@@ -1,0 +1,44 @@
+"""The Q-table and Eqn 3, batched.
+
+Eqn 3: Q(s,a) <- (1 - alpha) Q(s,a) + alpha (r + gamma max_a' Q(s',a')).
+Many fields update in one step; when several updates land on the same (s, a) their
+errors are averaged, so the cell moves by alpha times the mean error: a sound Q-learning
+update (summing them would multiply the step size and can diverge).
+The Q-table file format is ``core.files.qtable``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from core.spaces import states as S
+from core.spaces.actions import N_ACTIONS
+
+
+def new_qtable() -> np.ndarray:
+    """Zero-initialised 319 x 9 table (paper 3: 'usually 0')."""
+    return np.zeros((S.N_STATES, N_ACTIONS))
+
+
+def q_update(q: np.ndarray, s, a, r, s_next, terminal, alpha: float, gamma: float) -> np.ndarray:
+    """Eqn 3 for a batch of transitions, in place; returns the TD errors.
+    ``terminal``: no bootstrap from s_next (goal or out). Errors on one cell are averaged."""
+    s = np.asarray(s, dtype=np.int64)
+    a = np.asarray(a, dtype=np.int64)
+    if s.size == 0:
+        return np.zeros(0)
+    target = np.asarray(r, dtype=float) + np.where(terminal, 0.0, gamma * q[s_next].max(axis=1))
+    err = target - q[s, a]
+    cell = s * q.shape[1] + a
+    if s.size == 1:
+        q[s[0], a[0]] += alpha * err[0]
+        return err
+    total = np.bincount(cell, weights=err, minlength=q.size)
+    count = np.bincount(cell, minlength=q.size)
+    hit = count > 0
+    flat = q.reshape(-1)
+    flat[hit] += alpha * total[hit] / count[hit]
+    return err
+
+
+def greedy(q: np.ndarray, s):
+    return np.argmax(q[np.asarray(s)], axis=-1)
