@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from core.experiments import gridworld as gw
+from core.learning.lem import shift_check
 
 G, P = gw.GAMMA, gw.P_MOVE
 LEFT, RIGHT, UP, DOWN = range(4)
@@ -74,15 +75,16 @@ def test_q_learning_reaches_optimal_greedy_policy(method):
 
 
 def test_lem_shift_rule():
+    """The grid world uses the soccer trainer's shift rule (core.learning.lem.shift_check)."""
     eps_factor = gw.ALPHA * (1 - gw.GAMMA) / gw.GAMMA  # Eqn (8): 0.25 * 0.1 / 0.9
     now = np.array([0.9, 0.8])
     thr = eps_factor * now.sum()  # = 0.04722...
-    assert gw.lem_should_shift(now, now)  # no change at all
-    assert gw.lem_should_shift(now, now - [0.9 * thr, 0.0])  # DeltaQ just below epsilon
-    assert not gw.lem_should_shift(now, now - [0.6 * thr, 0.6 * thr])  # 1.2 eps
-    assert not gw.lem_should_shift(now, [0.0, 0.0])  # just learned: big change
+    assert shift_check(now, now, gw.ALPHA, gw.GAMMA).shift  # no change at all
+    assert shift_check(now, now - [0.9 * thr, 0.0], gw.ALPHA, gw.GAMMA).shift  # DeltaQ just below epsilon
+    assert not shift_check(now, now - [0.6 * thr, 0.6 * thr], gw.ALPHA, gw.GAMMA).shift  # 1.2 eps
+    assert not shift_check(now, [0.0, 0.0], gw.ALPHA, gw.GAMMA).shift  # just learned: big change
     # set never reached: DeltaQ = 0 = epsilon, must not shift (guard)
-    assert not gw.lem_should_shift([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    assert not shift_check([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], gw.ALPHA, gw.GAMMA).shift
 
 
 def test_lem_walks_through_the_sets():

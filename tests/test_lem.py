@@ -1,7 +1,14 @@
 import numpy as np
 import pytest
 
-from core.learning.lem import ALL_SEEN, Curriculum, delta_q, epsilon_of, state_sets
+from core.learning.lem import (
+    ALL_SEEN,
+    Curriculum,
+    delta_q,
+    epsilon,
+    shift_check,
+    state_sets,
+)
 from core.params import Params
 from core.perception.mapper import GeometricMapper
 from core.sim.starts import sample_in_states
@@ -29,7 +36,7 @@ def test_eqn8_epsilon():
     q = np.zeros((319, 9))
     mask = state_sets("goal-size")[0]
     q[np.flatnonzero(mask)[:4], 2] = [0.5, 0.5, 1.0, 1.0]
-    assert epsilon_of(q, mask, alpha=0.25, gamma=0.8) == pytest.approx(0.25 * 0.2 / 0.8 * 3.0)
+    assert epsilon(q[mask].max(axis=1).sum(), alpha=0.25, gamma=0.8) == pytest.approx(0.25 * 0.2 / 0.8 * 3.0)
 
 
 def test_shift_rule_on_a_constructed_table():
@@ -66,7 +73,7 @@ def test_delta_q_is_eqn5():
     mask = np.zeros(319, bool)
     mask[[1, 2]] = True
     q[1, 3], q[2, 0], q[5, 0] = 0.2, 0.1, 9.0  # row 5 is outside the set
-    assert delta_q(q, prev, mask) == pytest.approx(0.3)
+    assert delta_q(q[mask].max(axis=1), prev[mask]) == pytest.approx(0.3)
 
 
 @pytest.mark.parametrize("k", [0, 1, 2])
@@ -82,3 +89,21 @@ def test_start_sampling_lands_in_the_set(k):
     assert (np.abs(robot) <= 1.5).all() and (np.abs(ball) <= 1.5).all()
     # the draw covers much of the set, not a handful of states
     assert len(np.unique(s)) > 20
+
+
+def test_the_curriculum_shifts_exactly_when_shift_check_says():
+    """Curriculum.check delegates to the one shift rule: same inputs, same verdict."""
+    rng = np.random.default_rng(0)
+    cur = Curriculum("lem-goal-size", alpha=0.25, gamma=0.8, dt=100)
+    q = np.zeros((319, 9))
+    prev = None
+    for k in range(40):
+        q[rng.integers(0, 319, 30), rng.integers(0, 9, 30)] += rng.random(30) * 0.5 ** (k / 4)
+        mask = cur.start_mask
+        maxq = q.max(axis=1)
+        expected = shift_check(maxq[mask], None if prev is None else prev[mask], 0.25, 0.8)
+        stage = cur.stage
+        rec = cur.check(q, k, k * 100)
+        assert rec["shifted"] == (expected.shift and stage < cur.m)
+        assert rec["epsilon"] == expected.epsilon
+        prev = maxq

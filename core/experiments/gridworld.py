@@ -23,6 +23,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from core.learning.lem import shift_check
+from core.learning.qlearning import eqn3
+
 ALPHA = 0.25  # learning rate of Section 5.3
 GAMMA = 0.9  # discounting factor of Section 5.3
 P_MOVE = 0.75  # "move to a desired grid with probability 3/4"
@@ -134,25 +137,6 @@ def greedy_is_optimal(q: np.ndarray, opt_mask: np.ndarray, goal: int,
     return ok
 
 
-def lem_should_shift(maxq_now, maxq_prev, alpha: float = ALPHA, gamma: float = GAMMA) -> bool:
-    """Shift rule of Eqns (4), (5), (8) for one LEM set ``S_k``.
-
-    ``DeltaQ = sum_s |max_a Q_t(s,a) - max_a Q_{t-dt}(s,a)|`` (Eqn 5) and
-    ``epsilon = alpha (1-gamma)/gamma * sum_s max_a Q_t(s,a)`` (Eqn 8); shift when
-    ``DeltaQ < epsilon`` (Eqn 4).  Guard (not in the paper): before the goal has been
-    reached from ``S_k`` every Q is 0, so ``DeltaQ = 0 = epsilon``; with a non-strict
-    reading that would shift immediately, so we also require ``sum max Q > 0``.
-    """
-    now = np.asarray(maxq_now, dtype=float)
-    prev = np.asarray(maxq_prev, dtype=float)
-    total = float(now.sum())
-    if total <= 0.0:  # set not yet reached from the goal side: never shift
-        return False
-    delta_q = float(np.abs(now - prev).sum())
-    eps = alpha * (1.0 - gamma) / gamma * total
-    return delta_q < eps
-
-
 def search_time(n: int, method: str, rng: np.random.Generator,
                 max_steps: int = DEFAULT_MAX_STEPS, alpha: float = ALPHA,
                 gamma: float = GAMMA, p_move: float = P_MOVE,
@@ -164,7 +148,7 @@ def search_time(n: int, method: str, rng: np.random.Generator,
     (uniform over non-goal cells).  Actions are uniformly random (LEM step 4).
 
     LEM: the set is checked every ``dt = |S_i|`` attempts (Section 5.3) with
-    :func:`lem_should_shift`.  After the shift condition holds for the last set
+    :func:`core.learning.lem.shift_check`, the soccer trainer's rule.  After the shift condition holds for the last set
     ``S_k``, ``after_last="all"`` draws starts uniformly from all sets (= every non-goal
     cell); ``after_last="last"`` keeps starting from ``S_k``.
 
@@ -249,7 +233,7 @@ def search_time(n: int, method: str, rng: np.random.Generator,
                 s2 = s
                 target, end = gamma * max(qs), False
             old = qs[a]
-            new = old + alpha * (target - old)  # Eqn (3)
+            new = eqn3(old, target - old, alpha)
             if new != old:
                 qs[a] = new
                 m = max(qs)
@@ -270,7 +254,7 @@ def search_time(n: int, method: str, rng: np.random.Generator,
             if since_check >= len(starts):
                 since_check = 0
                 now = [max(q[x]) for x in starts]
-                if lem_should_shift(now, snap, alpha, gamma):
+                if shift_check(now, snap, alpha, gamma).shift:
                     shifts.append(t)
                     stage += 1
                     if stage < len(sets):

@@ -7,10 +7,10 @@ actions (step 4 of the algorithm), until
     Delta Q_t(S_k) = sum_{s in S_k} |max_a Q_t(s,a) - max_a Q_{t-dt}(s,a)|   (Eqn 5)
                    < epsilon = alpha (1 - gamma) / gamma * sum_{s in S_k} max_a Q(s,a)   (Eqns 4, 8)
 
-is checked every dt state-change steps; then i <- i + 1. Two refinements, both needed
-because Q starts at zero: a set whose Q is still all zero (nothing reached the goal
-from it yet) never counts as converged, and the first check of a stage only records
-the reference values.
+is checked every dt state-change steps; then i <- i + 1 (``shift_check``, the one
+place this rule is written). Two refinements, both needed because Q starts at zero: a
+set whose Q is still all zero (nothing reached the goal from it yet) never counts as
+converged, and the first check of a run only records the reference values.
 
 Axes (paper 6.1, Figs 8 and 9):
 
@@ -20,6 +20,8 @@ Axes (paper 6.1, Figs 8 and 9):
 * ``ball-position``: S_1 = ball at the centre, S_2 = ball left or right (goal seen).
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
@@ -43,14 +45,35 @@ def state_sets(axis: str) -> list[np.ndarray]:
 ALL_SEEN = state_sets("goal-size")[0] | state_sets("goal-size")[1] | state_sets("goal-size")[2]
 
 
-def epsilon_of(q: np.ndarray, mask: np.ndarray, alpha: float, gamma: float) -> float:
-    """Eqn 8."""
-    return alpha * (1.0 - gamma) / gamma * float(q[mask].max(axis=1).sum())
+def epsilon(sum_max_q: float, alpha: float, gamma: float) -> float:
+    """Eqn 8: epsilon = alpha (1 - gamma) / gamma * sum_{s in S_k} max_a Q(s, a)."""
+    return alpha * (1.0 - gamma) / gamma * sum_max_q
 
 
-def delta_q(q: np.ndarray, q_prev_max: np.ndarray, mask: np.ndarray) -> float:
-    """Eqn 5: summed change of max_a Q over the set since the last check."""
-    return float(np.abs(q[mask].max(axis=1) - q_prev_max[mask]).sum())
+def delta_q(maxq_now, maxq_prev) -> float:
+    """Eqn 5: sum over the set of |max_a Q_t(s,a) - max_a Q_{t-dt}(s,a)|, from the two max-Q vectors."""
+    return float(np.abs(np.asarray(maxq_now, dtype=float) - np.asarray(maxq_prev, dtype=float)).sum())
+
+
+class ShiftCheck(NamedTuple):
+    shift: bool
+    delta_q: float
+    epsilon: float
+
+
+def shift_check(maxq_now, maxq_prev, alpha: float, gamma: float) -> ShiftCheck:
+    """The shift rule, Eqns 4, 5 and 8, on one set S_k, given max_a Q over its states now
+    and dt state-change steps ago (``maxq_prev`` None: the stage's first check, which only
+    records). Shift when Delta Q < epsilon (Eqn 4), and only once the set has been reached
+    from the goal (sum max Q > 0): with Q all zero, Delta Q = 0 = epsilon would shift at
+    once, before anything was learned. The soccer Curriculum and the grid world both call this."""
+    now = np.asarray(maxq_now, dtype=float)
+    total = float(now.sum())
+    eps = epsilon(total, alpha, gamma)
+    if maxq_prev is None:
+        return ShiftCheck(False, float("nan"), eps)
+    dq = delta_q(now, maxq_prev)
+    return ShiftCheck(total > 0.0 and dq < eps, dq, eps)
 
 
 class Curriculum:
@@ -89,26 +112,22 @@ class Curriculum:
         shifts if they hold. Returns the record of this check."""
         maxq = q.max(axis=1)
         mask = self.start_mask if self.m else ALL_SEEN
+        prev = self._prev_max
+        rule = shift_check(maxq[mask], None if prev is None else prev[mask], self.alpha, self.gamma)
         rec = {"step": step, "updates": updates, "stage": self.stage,
-               "sum_max_q": float(maxq[ALL_SEEN].sum()), "sum_max_q_stage": float(maxq[mask].sum())}
-        if self._prev_max is None:
-            dq_stage, dq_all = float("nan"), float("nan")
-        else:
-            dq_stage = float(np.abs(maxq[mask] - self._prev_max[mask]).sum())
-            dq_all = float(np.abs(maxq[ALL_SEEN] - self._prev_max[ALL_SEEN]).sum())
-        eps = epsilon_of(q, mask, self.alpha, self.gamma)
-        rec.update(delta_q=dq_stage, delta_q_all=dq_all, epsilon=eps, shifted=False)
+               "sum_max_q": float(maxq[ALL_SEEN].sum()), "sum_max_q_stage": float(maxq[mask].sum()),
+               "delta_q": rule.delta_q,
+               "delta_q_all": float("nan") if prev is None else delta_q(maxq[ALL_SEEN], prev[ALL_SEEN]),
+               "epsilon": rule.epsilon, "shifted": False}
         self.last = rec
-        reached = rec["sum_max_q_stage"] > 0.0
-        if self.m and self._prev_max is not None and reached and dq_stage < eps:
+        self._prev_max = maxq.copy()
+        if self.m and rule.shift:
             if self.stage < self.last_stage:
                 self.stage += 1
                 rec["shifted"] = True
                 self.shifts.append({"step": step, "updates": updates, "to_stage": self.stage})
-                self._prev_max = maxq.copy()
-                return rec
-            self.converged = True
-        self._prev_max = maxq.copy()
+            else:
+                self.converged = True
         return rec
 
     def state_dict(self) -> dict:

@@ -19,6 +19,13 @@ def new_qtable() -> np.ndarray:
     return np.zeros((S.N_STATES, N_ACTIONS))
 
 
+def eqn3(q_sa, td_error, alpha: float, n=1):
+    """Eqn 3 as a step: Q(s,a) + alpha (r + gamma max_a' Q(s',a') - Q(s,a)), the one place it
+    is written (the grid world calls it too). ``td_error`` is the summed error of ``n``
+    updates of the cell in one batch step, so the cell moves by alpha times their mean."""
+    return q_sa + alpha * td_error / n
+
+
 def q_update(q: np.ndarray, s, a, r, s_next, terminal, alpha: float, gamma: float) -> np.ndarray:
     """Eqn 3 for a batch of transitions, in place; returns the TD errors.
     ``terminal``: no bootstrap from s_next (goal or out). Errors on one cell are averaged."""
@@ -30,13 +37,13 @@ def q_update(q: np.ndarray, s, a, r, s_next, terminal, alpha: float, gamma: floa
     err = target - q[s, a]
     cell = s * q.shape[1] + a
     if s.size == 1:
-        q[s[0], a[0]] += alpha * err[0]
+        q[s[0], a[0]] = eqn3(q[s[0], a[0]], err[0], alpha)
         return err
     total = np.bincount(cell, weights=err, minlength=q.size)
     count = np.bincount(cell, minlength=q.size)
     hit = count > 0
     flat = q.reshape(-1)
-    flat[hit] += alpha * total[hit] / count[hit]
+    flat[hit] = eqn3(flat[hit], total[hit], alpha, count[hit])
     return err
 
 
