@@ -21,7 +21,7 @@ from collections import deque
 import numpy as np
 
 from core.learning.config import TrainConfig
-from core.learning.runner import ActionEnd
+from core.learning.runner import ActionEnd, action_ends
 from core.learning.training import Trainer
 from core.params import Params
 from core.perception.factory import make_mapper
@@ -46,10 +46,6 @@ def train_config(s: TrainSettings) -> TrainConfig:
                        alpha=s.alpha, gamma=s.gamma, dt=s.dt).validate()
 
 
-def _mapper_options(s: TrainSettings, seed: int) -> dict:
-    if s.noise == "none":
-        return {}
-    return {"noise": s.noise, "delay_frames": 0, "rng": np.random.default_rng(seed)}
 
 
 def transplant(old: Trainer, new: Trainer) -> None:
@@ -108,7 +104,7 @@ class PolicyPlayer:
         if self.controller is not None:
             self.controller.reset(1, np.random.default_rng([settings.seed, 1]))
         self.world = World(1, params.field)
-        self.mapper = make_mapper(settings.mapper, 1, params, **_mapper_options(settings, settings.seed + 7919))
+        self.mapper = make_mapper(settings.mapper, 1, params, settings.noise, 0, np.random.default_rng(settings.seed + 7919))
         self.runner = self  # the snapshot reads state/action/attempt_primitives/mapper from the driver's runner
         self.seed = settings.seed
         self.starts = draw_start_sequence(START_BATCH, self.seed, params)
@@ -168,9 +164,10 @@ class PolicyPlayer:
         self.step_prims += 1
         self.attempt_primitives[0] += 1
         cap = self.params.actions
-        timed_out = outcome == NONE and self.attempt_primitives[0] >= cap.max_primitives_per_attempt
+        ended, timed_out = action_ends(int(self.state[0]), self.step_state, outcome, self.step_prims,
+                                       int(self.attempt_primitives[0]), cap.max_primitives_per_attempt,
+                                       cap.max_primitives_per_action)
         over = outcome != NONE or timed_out
-        ended = over or int(self.state[0]) != self.step_state or self.step_prims >= cap.max_primitives_per_action
         k = 1 if ended else 0  # ActionEnd lists the fields whose action ended: field 0 or none
         end = ActionEnd(idx=np.zeros(k, np.int64), state=np.full(k, self.step_state), action=self.action[:k].copy(),
                         next_state=self.state[:k].copy(), outcome=np.full(k, outcome, np.int8),

@@ -53,6 +53,7 @@ import numpy as np
 
 from core.experiments.controllers import action_of_wheels
 from core.learning.lem import ALL_SEEN
+from core.learning.runner import action_ends
 from core.params import Params
 from core.perception.factory import make_mapper
 from core.perception.mapper import GeometricMapper
@@ -179,10 +180,6 @@ def final_loops(result: EvalResult, top: int = 10) -> dict:
     return {"timeouts": len(t), "ball_lost": lost, "loops": loops.most_common(top)}
 
 
-def _mapper_options(noise: str, delay_frames: int, seed: int) -> dict:
-    if noise in (None, "none") and not delay_frames:
-        return {}
-    return {"noise": noise or "none", "delay_frames": int(delay_frames), "rng": np.random.default_rng([seed, 2])}
 
 
 def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None, mapper: str = "geometric",
@@ -196,7 +193,7 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
     cap = int(max_primitives or params.actions.max_primitives_per_attempt)
     per_action_cap = params.actions.max_primitives_per_action
     world = World(n, params.field)
-    m = make_mapper(mapper, n, params, **_mapper_options(noise, delay_frames, seed))
+    m = make_mapper(mapper, n, params, noise or "none", delay_frames, np.random.default_rng([seed, 2]))
     for i in range(n):
         world.place(i, robot_xy[i], float(theta[i]), ball_xy[i])
     m.reset(world, np.arange(n))
@@ -248,9 +245,10 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
         out = np.where(active, out, NONE)
         step_prims += active
         prims += active
-        timed_out = active & (out == NONE) & (prims >= cap)
+        ended, timed_out = action_ends(state, step_state, out, step_prims, prims, cap, per_action_cap)
+        timed_out &= active
         over = active & ((out != NONE) | timed_out)
-        new_step |= active & ((state != step_state) | over | (step_prims >= per_action_cap))
+        new_step |= active & ended
         outcome[over] = np.where(timed_out[over], TIMEOUT, out[over])
         active &= ~over
         for r in record:

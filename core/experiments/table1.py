@@ -72,10 +72,7 @@ def trace_attempt(seed: int = 0, policy: str = "random", mapper: str = "geometri
     params = params or Params()
     rng = np.random.default_rng(seed)
     world = World(1, params.field)
-    opts = {}
-    if noise not in (None, "none") or delay_frames:
-        opts = {"noise": noise, "delay_frames": delay_frames, "rng": np.random.default_rng(seed + 1)}
-    m = make_mapper(mapper, 1, params, **opts)
+    m = make_mapper(mapper, 1, params, noise, delay_frames, np.random.default_rng(seed + 1))
     runner = ActionRunner(world, m, params)
     truth = GeometricMapper(1, params.field, params.camera, params.states)
     rxy, th, bxy = sample_anywhere(rng, 1, params)

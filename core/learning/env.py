@@ -7,7 +7,7 @@ from gymnasium import spaces
 
 from core.learning.runner import ActionRunner
 from core.params import Params
-from core.perception.factory import make_mapper
+from core.perception.factory import is_noisy, make_mapper
 from core.perception.mapper import GeometricMapper
 from core.sim.starts import sample_anywhere
 from core.sim.topview import draw_field
@@ -76,15 +76,11 @@ class LemSoccerEnv(gym.Env):
         self.truth = GeometricMapper(1, self.params.field, self.params.camera, self.params.states)
 
     def _make_mapper(self, rng=None):
-        opts = {}
-        if self.noise not in (None, "none") or self.delay_frames:
-            opts = {"noise": self.noise, "delay_frames": self.delay_frames,
-                    "rng": rng if rng is not None else np.random.default_rng(0)}
-        self.mapper = make_mapper(self.mapper_name, 1, self.params, **opts)
+        self.mapper = make_mapper(self.mapper_name, 1, self.params, self.noise, self.delay_frames, rng)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if self.noise not in (None, "none") or self.delay_frames:
+        if is_noisy(self.noise, self.delay_frames):
             # the mapper's noise draws from the env's generator: same seed, same run
             self._make_mapper(self.np_random)
             self.runner.mapper = self.mapper

@@ -32,11 +32,7 @@ class FieldSim:
         self.n = n_fields
         self.rng = rng
         self.world = World(n_fields, self.params.field)
-        opts = {}
-        if noise != "none" or delay_frames:
-            opts = {"noise": noise, "delay_frames": delay_frames,
-                    "rng": noise_rng if noise_rng is not None else np.random.default_rng(0)}
-        self.mapper = make_mapper(mapper, n_fields, self.params, **opts)
+        self.mapper = make_mapper(mapper, n_fields, self.params, noise, delay_frames, noise_rng)
         self.start_mapper = make_mapper("geometric", 1, self.params)
         self.runner = ActionRunner(self.world, self.mapper, self.params)
         self._pool, self._pool_key, self._pool_pos = None, None, 0

@@ -20,6 +20,22 @@ from core.sim.world import NONE, World
 from core.spaces.actions import LEFT_COMMAND, N_ACTIONS, RIGHT_COMMAND
 
 
+def action_ends(new_state, start_state, outcome, action_primitives, attempt_primitives, attempt_cap: int,
+                action_cap: int):
+    """Paper 4.2, the one place it is written: an action (one primitive repeated) ends when the
+    mapped state differs from the state it began in, when the attempt ends (goal or out),
+    when the attempt reaches ``attempt_cap`` primitives (truncated), or when the action
+    reaches ``action_cap`` primitives (stop-stop before a resting ball never changes the
+    state). Works on arrays of fields. Returns (ended, truncated)."""
+    truncated = outcome == NONE
+    truncated &= attempt_primitives >= attempt_cap
+    ended = new_state != start_state
+    ended |= outcome != NONE
+    ended |= truncated
+    ended |= action_primitives >= action_cap
+    return ended, truncated
+
+
 @dataclass
 class ActionEnd:
     """Fields whose action ended in one ``step()``, with what the learner needs."""
@@ -116,12 +132,9 @@ class ActionRunner:
             self.attempt_primitives += active
             self.total_primitives += int(active.sum())
         new_state = self.mapper.map(self.world)
-        truncated = outcome == NONE
-        truncated &= self.attempt_primitives >= self.ap.max_primitives_per_attempt
-        done = new_state != self.start_state
-        done |= outcome != NONE
-        done |= truncated
-        done |= self.action_primitives >= self.ap.max_primitives_per_action
+        done, truncated = action_ends(new_state, self.start_state, outcome, self.action_primitives,
+                                      self.attempt_primitives, self.ap.max_primitives_per_attempt,
+                                      self.ap.max_primitives_per_action)
         if not all_active:
             truncated &= active
             done &= active
