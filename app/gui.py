@@ -27,6 +27,8 @@ import numpy as np
 import viser
 
 from core.files.qtable import qtable_npz_bytes
+from core.learning.lem import CURRICULA
+from core.perception.factory import MAPPERS, NOISES
 from core.spaces import states as S
 from core.spaces.actions import ACTION_LABELS
 
@@ -115,14 +117,14 @@ class DashboardGui:
             self.inputs = {
                 "mode": gui.add_dropdown("mode", MODES, initial_value=s["mode"]),
                 "policy": gui.add_dropdown("policy (watch)", POLICIES, initial_value=s["policy"]),
-                "curriculum": gui.add_dropdown("curriculum", ("lem-goal-size", "lem-ball-position", "none"),
+                "curriculum": gui.add_dropdown("curriculum", CURRICULA,
                                                initial_value=s["curriculum"]),
                 "alpha": gui.add_number("alpha", s["alpha"], min=1e-4, max=1.0, step=1e-3),
                 "gamma": gui.add_number("gamma", s["gamma"], min=0.01, max=0.99, step=0.01),
                 "dt": gui.add_number("dt", s["dt"], min=1, max=10_000_000, step=1),
                 "seed": gui.add_number("seed", s["seed"], min=0, max=2**32 - 1, step=1),
-                "mapper": gui.add_dropdown("mapper", ("geometric", "vision"), initial_value=s["mapper"]),
-                "noise": gui.add_dropdown("noise", ("none", "paper"), initial_value=s["noise"]),
+                "mapper": gui.add_dropdown("mapper", MAPPERS, initial_value=s["mapper"]),
+                "noise": gui.add_dropdown("noise", NOISES, initial_value=s["noise"]),
                 "fields": gui.add_number("fields (fast)", s["fields"], min=1, max=4096, step=1),
             }
             apply = gui.add_button("apply settings", icon=viser.Icon.CHECK)

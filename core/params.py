@@ -42,7 +42,7 @@ class FieldParams:
     tile_spacing: float = 16.0
     "chosen: batched fields are tiled this far apart (m) in one pymunk Space so they never touch."
     collision_slop: float = 1e-4
-    "chosen: pymunk's default slop 0.1 would be 10 cm in metres (STYLE.md)."
+    "chosen: pymunk's default collision slop 0.1 is in the space's units, here 10 cm; contacts must be exact to the mm."
 
     @property
     def half(self) -> float:

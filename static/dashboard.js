@@ -187,6 +187,19 @@ for (const b of document.querySelectorAll("button[data-command]")) {
 $("btn-step").addEventListener("click", () => command("step", `?unit=${$("step-unit").value}`));
 
 // ---------------------------------------------------------------- settings
+// The choices (curricula, mappers, noise presets, modes, policies) are the server's: read
+// from the enums of its settings schema, so the page never spells them out itself.
+async function fillChoices() {
+  const r = await fetch("/openapi.json");
+  if (!r.ok) throw new Error(`openapi.json: ${r.status}`);
+  const props = (await r.json()).components.schemas.TrainSettings.properties;
+  for (const sel of $("settings-form").querySelectorAll("select[name]")) {
+    const p = props[sel.name] || {};
+    const values = p.enum || (p.anyOf || []).flatMap((x) => x.enum || []);
+    sel.replaceChildren(...values.map((v) => new Option(v, v)));
+  }
+}
+
 function fillForm(settings) {
   knownSettings = settings;
   const form = $("settings-form");
@@ -313,6 +326,7 @@ async function init() {
     say(`config: ${e.message}`, "bad");
   }
   try {
+    await fillChoices();
     fillForm(await api("GET", "/api/settings"));
     showStatus(await api("GET", "/api/status"));
   } catch (e) {

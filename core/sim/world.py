@@ -209,7 +209,7 @@ class World:
         np.multiply(data[br, vel + 1], p.ball_friction, out=ball_v[1])
         speed2 = ball_v[0] * ball_v[0]
         speed2 += ball_v[1] * ball_v[1]
-        ball_v = np.where(speed2 < p.ball_stop_speed ** 2, 0.0, ball_v)  # no subnormal decay (STYLE.md)
+        ball_v = np.where(speed2 < p.ball_stop_speed ** 2, 0.0, ball_v)  # a speed times 0.8 each step would decay into subnormal floats, which slow arithmetic
         self.ball_v = ball_v.T
         self.steps += 1
         return self.outcomes()
