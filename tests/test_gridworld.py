@@ -139,8 +139,23 @@ def test_cli_json(tmp_path, capsys):
     assert args.func(args) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1]
     data = json.loads(last)
-    assert data["k"] == [2, 4] and set(data) == {"k", "lem", "fixed", "random", "fits"}
+    assert data["k"] == [2, 4] and set(data) == {"k", "lem", "fixed", "random", "fits", "lem_attempts",
+                                                 "fixed_attempts", "random_attempts", "lem_schedule_steps",
+                                                 "fits_attempts"}
+    assert len(data["lem_attempts"]) == 2 and all(a is None or a >= 1 for a in data["lem_attempts"])
     assert (tmp_path / "fig6.csv").read_text().startswith("k,n,lem,fixed,random")
     assert (tmp_path / "fig6.png").stat().st_size > 1000
     with pytest.raises(ValueError):
         cmd.run(parser.parse_args(["gridworld", "--k", "3"]))
+
+
+def test_running_the_lem_schedule_out_keeps_the_search_time():
+    """run_schedule only goes on after the search ended: same search time, and the shifts
+    then cover every set, with the attempts made at each."""
+    for seed in range(4):
+        plain = gw.search_time(5, "lem", np.random.default_rng(seed))
+        full = gw.search_time(5, "lem", np.random.default_rng(seed), run_schedule=True)
+        assert full["steps"] == plain["steps"] and full["censored"] == plain["censored"]
+        assert full["shifts"][:len(plain["shifts"])] == plain["shifts"]
+        assert len(full["shifts"]) == gw.depth(5) and len(full["shift_attempts"]) == gw.depth(5)
+        assert full["shift_attempts"] == sorted(full["shift_attempts"]) and full["shift_attempts"][-1] <= full["attempts"]

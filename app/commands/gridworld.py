@@ -101,7 +101,7 @@ def _write_outputs(out_dir: str, ns: list[int], res: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
     for m in gw.METHODS:
         ls, mk, label = _STYLE[m]
         ax.plot(res["k"], res[m], ls=ls, marker=mk, color="k", label=label)
@@ -115,6 +115,18 @@ def _write_outputs(out_dir: str, ns: list[int], res: dict) -> None:
     ax.set_title(f"Grid world (Asada et al. 1996, Fig. 6), {res['seeds']} seeds")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
+    for m in gw.METHODS:  # the paper's 5.1 count: attempts (LEM: until its last shift)
+        ls, mk, label = _STYLE[m]
+        ys = res["lem_attempts"] if m == "lem" else res["attempts"][m]
+        pts = [(k, y) for k, y in zip(res["k"], ys) if y is not None]
+        ax2.plot([p[0] for p in pts], [p[1] for p in pts], ls=ls, marker=mk, color="k",
+                 label=label + (" (until its last shift)" if m == "lem" else " (until all optimal)"))
+    ax2.set_yscale("log")
+    ax2.set_xlabel("maximum distance to the goal k = 2(n-1)")
+    ax2.set_ylabel("attempts (median)")
+    ax2.set_title("the same, counted in attempts (paper 5.1)")
+    ax2.grid(True, which="both", alpha=0.3)
+    ax2.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(os.path.join(out_dir, "fig6.png"), dpi=120)
     plt.close(fig)
@@ -145,6 +157,12 @@ def run(args) -> int:
         per = ", ".join(f"k={k}: {a:.0f} ({s / max(a, 1.0):.1f} steps each)"
                         for k, a, s in zip(res["k"], res["attempts"]["lem"], res["lem"]))
         print(f"LEM attempts (median): {per}")
+        lem_att = ", ".join(f"k={k}: {'-' if a is None else f'{a:.0f}'}" for k, a in zip(res["k"], res["lem_attempts"]))
+        print(f"LEM attempts until its last shift (the paper's 5.1 count, median): {lem_att}")
+        for m, f in res["fits_attempts"].items():
+            if f["linear"] is not None:
+                print(f"  attempts, {m:6s}: linear R^2 {f['linear']['r2']:.3f} (slope {f['linear']['slope']:.1f}/k), "
+                      f"exponential {f['exponential']['base']:.3f}^k R^2 {f['exponential']['r2']:.3f}")
     if any(any(v) for v in res["censored"].values()):
         print("*c: c runs hit the step cap (counted at the cap; a censored median is a lower bound)")
     print("fits (uncensored medians only):")
@@ -160,5 +178,9 @@ def run(args) -> int:
         payload = {"k": res["k"]}
         payload.update({m: [_num(v) for v in res[m]] for m in gw.METHODS})
         payload["fits"] = fits
+        payload["lem_attempts"] = [None if a is None else _num(a) for a in res["lem_attempts"]]
+        payload["lem_schedule_steps"] = [None if e is None else _num(e) for e in res["lem_schedule_end"]]
+        payload.update({f"{m}_attempts": [_num(a) for a in res["attempts"][m]] for m in gw.METHODS if m != "lem"})
+        payload["fits_attempts"] = res["fits_attempts"]
         print(json.dumps(payload))
     return 0

@@ -140,7 +140,7 @@ def greedy_is_optimal(q: np.ndarray, opt_mask: np.ndarray, goal: int,
 def search_time(n: int, method: str, rng: np.random.Generator,
                 max_steps: int = DEFAULT_MAX_STEPS, alpha: float = ALPHA,
                 gamma: float = GAMMA, p_move: float = P_MOVE,
-                after_last: str = "all") -> dict:
+                after_last: str = "all", run_schedule: bool = False) -> dict:
     """Run one Q-learning search on the n x n grid and return its search time.
 
     ``method``: ``"lem"`` (start states uniform in the current LEM set, Section 5.3),
@@ -155,7 +155,9 @@ def search_time(n: int, method: str, rng: np.random.Generator,
     The policy check is incremental and exact at step resolution: a state's greedy
     set only changes when its own Q-row changes, so after every Q change we re-test
     that state and keep a count of non-optimal states; the search ends the first time
-    the count reaches 0.
+    the count reaches 0. ``run_schedule`` (LEM only): go on past that moment until LEM's
+    last shift, so that its schedule's length is known (the search time is the same; ``Q``
+    is then the table at the end of the schedule).
 
     Returns a dict with ``steps`` (search time; ``max_steps`` if censored),
     ``censored``, ``attempts``, ``goals`` (attempts that reached the goal),
@@ -189,6 +191,7 @@ def search_time(n: int, method: str, rng: np.random.Generator,
     snap = [0.0] * len(starts)
     since_check = 0
     shifts: list[int] = []
+    shift_attempts: list[int] = []  # attempts made when each shift fell (5.1 counts trials)
 
     t = 0
     attempts = 0
@@ -198,6 +201,7 @@ def search_time(n: int, method: str, rng: np.random.Generator,
     us: list[float] = []
     ui = 0
     done = False
+    found = None  # the step at which every cell's greedy action first became optimal
     while not done and t < max_steps:
         # ---- choose the start state of this attempt
         if method == "fixed":
@@ -242,9 +246,11 @@ def search_time(n: int, method: str, rng: np.random.Generator,
                 if good != ok[s]:
                     ok[s] = good
                     n_bad += -1 if good else 1
-                    if n_bad == 0:
-                        done = True
-                        break
+                    if n_bad == 0 and found is None:
+                        found = t
+                        if not (run_schedule and method == "lem" and stage < len(sets)):
+                            done = True
+                            break
             if end:
                 break
             s = s2
@@ -256,7 +262,9 @@ def search_time(n: int, method: str, rng: np.random.Generator,
                 now = [max(q[x]) for x in starts]
                 if shift_check(now, snap, alpha, gamma).shift:
                     shifts.append(t)
+                    shift_attempts.append(attempts)
                     stage += 1
+                    done = found is not None and stage >= len(sets)  # run_schedule: both are known
                     if stage < len(sets):
                         starts = sets[stage]
                     else:
@@ -268,11 +276,12 @@ def search_time(n: int, method: str, rng: np.random.Generator,
         "n": n,
         "k": depth(n),
         "method": method,
-        "steps": t if done else max_steps,
-        "censored": not done,
+        "steps": max_steps if found is None else found,
+        "censored": found is None,
         "attempts": attempts,
         "goals": goals,
         "shifts": shifts,
+        "shift_attempts": shift_attempts,
         "Q": np.array(q),
     }
 
@@ -334,7 +343,10 @@ def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,
     median is not censored: for every method a linear and an exponential fit (the
     paper: LEM ~ linear, no-LEM ~ exponential in k) plus a diagnostic power law.
     ``lem_schedule_end``: per k, median step of the last LEM shift over the runs that
-    passed all k sets before the search ended (None if none did).
+    passed all k sets before the search ended (None if none did); ``lem_attempts``: the
+    median number of attempts made by then (the paper's 5.1 counts trials, not steps);
+    ``fits_attempts``: linear and exponential fits of the attempt counts (LEM: until its
+    last shift; fixed and random: until every cell is optimal).
     ``attempts``: {method: [median attempts per k]}, beside the steps (steps per attempt
     is their ratio).
     ``progress``: optional callable receiving one message per (method, n).
@@ -351,18 +363,19 @@ def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,
     for mi, method in enumerate(METHODS):
         if method not in methods:
             continue
-        meds, cens, mcens, sched, atts = [], [], [], [], []
+        meds, cens, mcens, sched, atts, sched_atts = [], [], [], [], [], []
         for n in ns:
-            steps, flags, ends, tries = [], [], [], []
+            steps, flags, ends, tries, end_tries = [], [], [], [], []
             for i in range(seeds):
                 ss = np.random.SeedSequence(seed, spawn_key=(n, mi, i))
                 r = search_time(n, method, np.random.Generator(np.random.PCG64(ss)),
-                                max_steps=max_steps, after_last=after_last)
+                                max_steps=max_steps, after_last=after_last, run_schedule=True)
                 steps.append(r["steps"])
                 tries.append(r["attempts"])
                 flags.append(r["censored"])
                 if len(r["shifts"]) == depth(n):  # LEM passed all k sets (step 5: terminate)
                     ends.append(r["shifts"][-1])
+                    end_tries.append(r["shift_attempts"][-1])
             med = float(np.median(steps))
             if progress is not None:
                 progress(f"{method:6s} n={n:2d} k={depth(n):2d}: median {med:.0f} "
@@ -372,12 +385,14 @@ def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,
             cens.append(int(sum(flags)))
             mcens.append(med >= max_steps)
             sched.append(float(np.median(ends)) if ends else None)
+            sched_atts.append(float(np.median(end_tries)) if end_tries else None)
         out[method] = meds
         attempts[method] = atts
         censored[method] = cens
         median_censored[method] = mcens
         if method == "lem":
             out["lem_schedule_end"] = sched
+            out["lem_attempts"] = sched_atts
     fits = {}
     for method in median_censored:
         pts = [(k, y) for k, y, c in zip(out["k"], out[method], median_censored[method]) if not c]
@@ -386,6 +401,16 @@ def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,
         fits[method] = {"linear": fit_linear(kk, yy), "exponential": fit_exponential(kk, yy),
                         "power": fit_power(kk, yy)}
     out["fits"] = fits
+    # the paper's own count (5.1 counts trials): LEM in attempts until its last shift, the
+    # others in attempts until every cell is optimal; fitted on the k where every value exists
+    att = {"lem": out.get("lem_attempts"), **{m: attempts[m] for m in attempts if m != "lem"}}
+    out["fits_attempts"] = {}
+    for method, ys in att.items():
+        if ys is None:
+            continue
+        pts = [(k, y) for k, y in zip(out["k"], ys) if y is not None]
+        out["fits_attempts"][method] = {"linear": fit_linear(*zip(*pts)) if len(pts) > 1 else None,
+                                        "exponential": fit_exponential(*zip(*pts)) if len(pts) > 1 else None}
     out["censored"] = censored
     out["attempts"] = attempts
     out["max_steps"] = int(max_steps)
