@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from core.experiments import gridworld as gw
+from core.experiments.fits import fit_exponential, fit_linear
 from core.learning.lem import shift_check
 
 G, P = gw.GAMMA, gw.P_MOVE
@@ -106,11 +107,11 @@ def test_same_seed_same_search_time_and_cap():
 
 def test_fits():
     k = np.array([2, 4, 6, 8])
-    lin = gw.fit_linear(k, 3 * k + 1)
+    lin = fit_linear(k, 3 * k + 1)
     assert lin["slope"] == pytest.approx(3) and lin["r2"] == pytest.approx(1)
-    ex = gw.fit_exponential(k, 5 * 2.0 ** k)
+    ex = fit_exponential(k, 5 * 2.0 ** k)
     assert ex["base"] == pytest.approx(2) and ex["r2"] == pytest.approx(1)
-    assert gw.fit_linear([2], [1]) is None
+    assert fit_linear([2], [1]) is None
 
 
 def test_fig6_shape_lem_beats_fixed_start():

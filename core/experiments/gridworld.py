@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from core.learning.lem import shift_check
+from core.experiments.fits import fit_exponential, fit_linear, fit_power
 from core.learning.qlearning import eqn3
 
 ALPHA = 0.25  # learning rate of Section 5.3
@@ -284,49 +285,6 @@ def search_time(n: int, method: str, rng: np.random.Generator,
         "shift_attempts": shift_attempts,
         "Q": np.array(q),
     }
-
-
-def _fit_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    slope, intercept = np.polyfit(x, y, 1)
-    pred = slope * x + intercept
-    ss_res = float(np.sum((y - pred) ** 2))
-    ss_tot = float(np.sum((y - y.mean()) ** 2))
-    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0
-    return float(slope), float(intercept), r2
-
-
-def fit_linear(k, y) -> dict | None:
-    """Least-squares ``y = slope * k + intercept`` with R^2; None if < 2 points."""
-    k, y = np.asarray(k, float), np.asarray(y, float)
-    if len(k) < 2:
-        return None
-    slope, intercept, r2 = _fit_line(k, y)
-    return {"slope": slope, "intercept": intercept, "r2": r2, "points": int(len(k))}
-
-
-def fit_exponential(k, y) -> dict | None:
-    """Least-squares ``log y = log_slope * k + log_intercept``; ``base = e^log_slope``.
-
-    R^2 is that of the fit in log space.  None if fewer than 2 positive points.
-    """
-    k, y = np.asarray(k, float), np.asarray(y, float)
-    keep = y > 0
-    k, y = k[keep], y[keep]
-    if len(k) < 2:
-        return None
-    slope, intercept, r2 = _fit_line(k, np.log(y))
-    return {"log_slope": slope, "log_intercept": intercept, "base": float(np.exp(slope)),
-            "r2": r2, "points": int(len(k))}
-
-
-def fit_power(k, y) -> dict | None:
-    """Diagnostic log-log fit ``y = coef * k^exponent`` (not in the paper); None if < 2 points."""
-    k, y = np.asarray(k, float), np.asarray(y, float)
-    keep = (y > 0) & (k > 0)
-    if keep.sum() < 2:
-        return None
-    slope, intercept, r2 = _fit_line(np.log(k[keep]), np.log(y[keep]))
-    return {"exponent": slope, "coef": float(np.exp(intercept)), "r2": r2, "points": int(keep.sum())}
 
 
 def run_fig6(ns=(2, 3, 4, 5, 6), seeds: int = 5, seed: int = 0,

@@ -4,8 +4,9 @@ This is what ``core.learning.training.Trainer`` does with ``fields=1, workers=1`
 as one plain loop over primitives: the world and the geometric mapper give the state,
 an action repeats its primitive until the state changes (paper 4.2), Eqn 3 learns from
 every action that ended, and Learning from Easy Missions (Eqns 4-8) moves the start set
-outwards. Every paper rule is called from its one implementation (``core.learning.lem``,
-``core.learning.qlearning``, ``core.learning.runner``, ``core.sim``), and the random
+outwards. Every paper rule is called from its one implementation (the shift rule in
+``core.learning.lem``, Eqn 3 in ``core.learning.qlearning``, the end of an action in
+``core.learning.runner.action_ends``, starts in ``core.sim.starts``), and the random
 generator is drawn from in the Trainer's order, so the Q-table is the Trainer's, bit for
 bit (tests/test_reference.py). Clarity first, speed second.
 
@@ -19,12 +20,12 @@ from core.learning.config import TrainConfig
 from core.learning.fieldsim import POOL_SIZE
 from core.learning.lem import Curriculum
 from core.learning.qlearning import eqn3, new_qtable
-from core.learning.runner import ActionRunner
+from core.learning.runner import action_ends
 from core.params import Params
 from core.perception.factory import make_mapper
 from core.sim.starts import sample_anywhere, sample_in_states
 from core.sim.world import GOAL, NONE, World
-from core.spaces.actions import N_ACTIONS
+from core.spaces.actions import LEFT_COMMAND, N_ACTIONS, RIGHT_COMMAND
 
 
 # ---------------------------------------------------------------- environment pieces
@@ -73,45 +74,53 @@ def train(config: TrainConfig, params: Params | None = None) -> dict:
         raise ValueError("the reference loop runs one field with the geometric mapper, no noise, "
                          "no delay and no checkpoints")
     rng = np.random.default_rng(c.seed)  # the one generator: starts and actions
-
-    # the environment: one field, its camera's state mapper, and the action of paper 4.2
-    world = World(1, params.field)
-    mapper = make_mapper("geometric", 1, params)
-    # ActionRunner (here with one field) repeats the action's primitive, one 33 ms frame
-    # per step(), and reports the action as ended when the state changes, when the ball
-    # goes in or robot or ball go out, when the attempt reaches
-    # params.actions.max_primitives_per_attempt (truncated), or when the action reaches
-    # params.actions.max_primitives_per_action (a stop-stop in front of a resting ball)
-    runner = ActionRunner(world, mapper, params)
-    starts = StartPool(rng, mapper, params)
+    caps = params.actions  # max_primitives_per_attempt, max_primitives_per_action
 
     # the learner: Q-table (all zero) and the LEM schedule of start sets S_1 .. S_m
     q = new_qtable()
     curriculum = Curriculum(c.curriculum, c.alpha, c.gamma, c.dt, c.stop_after)
     primitives = updates = attempts = goals = 0
 
+    # the environment: one field, its camera's state mapper, the robot speeds of the 9 primitives (Eqn 9)
+    world = World(1, params.field)
+    mapper = make_mapper("geometric", 1, params)
+    speed, turn = world.wheel_velocities(LEFT_COMMAND, RIGHT_COMMAND)
+    starts = StartPool(rng, mapper, params)
+
+    def new_attempt() -> int:
+        """Place robot and ball at the next start; the state they are seen in."""
+        world.place_many([0], *starts.next(curriculum.stage, curriculum.start_mask))
+        return int(mapper.reset_and_map(world, [0])[0])  # lost-side memory from the true sides
+
     # the first attempt: a start in S_1 (or anywhere) and a first action
-    runner.place([0], *starts.next(curriculum.stage, curriculum.start_mask))
-    runner.begin([0], [behaviour(rng, q, int(runner.state[0]), c.explore_epsilon)])
+    s = new_attempt()  # the state the action in flight began in
+    a = behaviour(rng, q, s, c.explore_epsilon)
+    action_primitives = attempt_primitives = 0
 
     while primitives < c.steps:
-        end = runner.step()  # one primitive
+        # one primitive (33 ms): drive, then look (paper 4.2: repeat it until the state changes)
+        outcome = int(world.drive(speed[[a]], turn[[a]])[0])
+        s_now = int(mapper.map(world)[0])
         primitives += 1
-        if len(end.idx) == 0:
-            continue  # the state has not changed yet: the action goes on
+        action_primitives += 1
+        attempt_primitives += 1
+        ended, truncated = action_ends(s_now, s, outcome, action_primitives, attempt_primitives,
+                                       caps.max_primitives_per_attempt, caps.max_primitives_per_action)
+        if not ended:
+            continue  # same state: the action goes on
 
-        # the action ended: the transition (s, a) -> s' with its outcome
-        s, a, s_next = int(end.state[0]), int(end.action[0]), int(end.next_state[0])
-        outcome = int(end.outcome[0])
+        # the action ended: the transition (s, a) -> s_next with its outcome
+        s_next = s_now
         terminal = outcome != NONE  # goal or out; a truncated attempt still bootstraps
 
         # the field moves on before the learner sees the transition (the Trainer's order):
         # a new attempt if this one is over (from the stage in force now), then the next action
-        if end.attempt_over[0]:
+        if terminal or truncated:
             attempts += 1
-            goals += outcome == GOAL
-            runner.place([0], *starts.next(curriculum.stage, curriculum.start_mask))
-        runner.begin([0], [behaviour(rng, q, int(runner.state[0]), c.explore_epsilon)])
+            goals += int(outcome == GOAL)
+            s_now = new_attempt()
+            attempt_primitives = 0
+        a_next = behaviour(rng, q, s_now, c.explore_epsilon)
 
         # Eqn 3: Q(s,a) <- Q(s,a) + alpha (r + gamma max_a' Q(s',a') - Q(s,a)), no bootstrap at the end
         target = reward(outcome, params) + (0.0 if terminal else c.gamma * q[s_next].max())
@@ -121,6 +130,8 @@ def train(config: TrainConfig, params: Params | None = None) -> dict:
         # LEM (Eqns 4-8) every dt state-change steps: shift S_i -> S_i+1 once Delta Q < epsilon
         if updates % c.dt == 0:
             curriculum.check(q, primitives, updates)
+
+        s, a, action_primitives = s_now, a_next, 0
 
     return {"q": q, "shifts": [dict(shift) for shift in curriculum.shifts], "primitives": primitives,
             "updates": updates, "attempts": attempts, "goals": goals, "stage": curriculum.stage,

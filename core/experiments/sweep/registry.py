@@ -2,7 +2,7 @@
 
 Each adapter is a few lines, registered with ``@experiment``, that call the same core
 function as the single command (``gridworld.search_time``, the runs of ``run_figure``,
-``tables.table2`` ...) with generators built from the seed, so the seed alone fixes the
+``table2.table2`` ...) with generators built from the seed, so the seed alone fixes the
 result whichever engine or worker runs it.
 """
 from __future__ import annotations
@@ -13,9 +13,13 @@ from typing import Callable
 
 import numpy as np
 
+from core.experiments import fits
 from core.experiments import gridworld as gw
-from core.experiments import tables as experiments_eval
+from core.experiments.discount import gamma as gamma_experiment
 from core.experiments.figures import runs_for
+from core.experiments.policy import train_policy
+from core.experiments.robustness import delay, sim2real
+from core.experiments.table2 import table2
 from core.learning.config import TrainConfig
 from core.learning.lem import ALL_SEEN
 from core.learning.training import Trainer
@@ -83,7 +87,7 @@ def fig6_task(seed, n_min, n_max, max_steps, alpha, gamma, p_move, after_last, b
             if not r["censored"]:
                 ks.append(k)
                 ys.append(r["steps"])
-        lin, ex, pw = gw.fit_linear(ks, ys), gw.fit_exponential(ks, ys), gw.fit_power(ks, ys)
+        lin, ex, pw = fits.fit_linear(ks, ys), fits.fit_exponential(ks, ys), fits.fit_power(ks, ys)
         out[f"{method}_exp_base"] = ex["base"] if ex else math.nan
         out[f"{method}_exp_r2"] = ex["r2"] if ex else math.nan
         out[f"{method}_lin_r2"] = lin["r2"] if lin else math.nan
@@ -139,8 +143,9 @@ def fig9_task(seed, **params) -> dict:
 
 
 # The evaluation experiments (paper 7a, 7b, 6.2, Fig 7): train a policy with the task's
-# seed (one process), then the function of core.experiments.tables evaluates it with the
-# same seed -- what `lemsoccer experiment NAME --seed S --steps N` does.
+# seed (one process), then the function of core.experiments.table2, .robustness or
+# .discount evaluates it with the same seed -- what `lemsoccer experiment NAME --seed S
+# --steps N` does.
 _EVAL_FIELDS = ("success", "ci95_lo", "ci95_hi", "mean_steps", "mean_time_steps", "goals", "outs", "timeouts",
                 "episodes", "paper_success", "paper_steps", "paper_success_a", "paper_success_b")
 
@@ -153,8 +158,8 @@ def _eval_defaults(**extra) -> dict:
     return defaults
 
 
-def _policy(X, seed: int, steps: int, fields: int, **train):
-    q, summary = X.train_policy(steps, seed, None, fields=fields, workers=1, **train)
+def _policy(seed: int, steps: int, fields: int, **train):
+    q, summary = train_policy(steps, seed, None, fields=fields, workers=1, **train)
     return q, {f"train/{k}": summary[k] for k in ("sum_max_q", "stage", "converged", "goals", "attempts")}
 
 
@@ -170,38 +175,34 @@ def _flatten(rows: list[dict], key) -> dict:
 @experiment("table2", "Table 2: servo (1 and 2 controllers), learned policy, fuzzy rules, random; success and steps",
             plot="success", **_eval_defaults())
 def table2_task(seed, steps, fields, episodes, starts, **train) -> dict:
-    X = experiments_eval
-    q, out = _policy(X, seed, steps, fields, **train)
-    res = X.table2(q=q, episodes=episodes, seed=seed, starts=starts)
+    q, out = _policy(seed, steps, fields, **train)
+    res = table2(q=q, episodes=episodes, seed=seed, starts=starts)
     return {**_flatten(res["rows"], lambda r: r["controller"]), **out}
 
 
 @experiment("delay", "7b-2: learned policy with 0 and FRAMES frames of sensor delay (trained without/with it)",
             plot="success", **_eval_defaults(frames=2, train_delayed=True))
 def delay_task(seed, steps, fields, episodes, starts, frames, train_delayed, **train) -> dict:
-    X = experiments_eval
-    q, out = _policy(X, seed, steps, fields, **train)
+    q, out = _policy(seed, steps, fields, **train)
     q_delayed = None
     if train_delayed:
-        q_delayed, _ = _policy(X, seed, steps, fields, delay_frames=frames, **train)
-    res = X.delay(q=q, q_delayed=q_delayed, episodes=episodes, seed=seed, starts=starts, frames=frames,
-                  train_delayed=train_delayed)
+        q_delayed, _ = _policy(seed, steps, fields, delay_frames=frames, **train)
+    res = delay(q=q, q_delayed=q_delayed, episodes=episodes, seed=seed, starts=starts, frames=frames,
+                train_delayed=train_delayed)
     return {**_flatten(res["rows"], lambda r: f"trained{r['trained_delay']}_eval{r['eval_delay']}"), **out}
 
 
 @experiment("sim2real", "6.2: policy trained on exact projections, evaluated through the rendered image (+ noise)",
             plot="success", **_eval_defaults(episodes=500))
 def sim2real_task(seed, steps, fields, episodes, starts, **train) -> dict:
-    X = experiments_eval
-    q, out = _policy(X, seed, steps, fields, **train)
-    res = X.sim2real(q=q, episodes=episodes, seed=seed, starts=starts)
+    q, out = _policy(seed, steps, fields, **train)
+    res = sim2real(q=q, episodes=episodes, seed=seed, starts=starts)
     return {**_flatten(res["rows"], lambda r: f"{r['mapper']}_{r['noise']}"), **out}
 
 
 @experiment("gamma", "Fig 7 b/c: a policy trained with discount factor GAMMA, success and steps (sweep gamma)",
             plot="gamma", **_eval_defaults())
 def gamma_task(seed, steps, fields, episodes, starts, gamma, **train) -> dict:
-    X = experiments_eval
-    q, out = _policy(X, seed, steps, fields, gamma=gamma, **train)
-    res = X.gamma((gamma,), episodes=episodes, seed=seed, starts=starts, qtables={gamma: q})
+    q, out = _policy(seed, steps, fields, gamma=gamma, **train)
+    res = gamma_experiment((gamma,), episodes=episodes, seed=seed, starts=starts, qtables={gamma: q})
     return {**_flatten(res["rows"], lambda r: "policy"), **out}
