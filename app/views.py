@@ -45,7 +45,8 @@ def placeholder_image(params: Params) -> np.ndarray:
 def detect(image: np.ndarray, params: Params) -> dict | None:
     """Features and outlines of ball and goal as the vision mapper measures them in image."""
     try:
-        from core.perception.vision import FEATURE_KEYS, OUTLINE_KEYS, VisionMapper
+        from core.perception.measurement import FEATURE_KEYS, OUTLINE_KEYS
+        from core.perception.vision import VisionMapper
     except ImportError:
         return None
     with _lock:

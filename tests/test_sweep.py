@@ -100,7 +100,7 @@ def test_fig8_task_trains_the_runs_of_run_figure():
 
 
 def test_eval_adapter_smoke():
-    pytest.importorskip("core.experiments.tables")
+    pytest.importorskip("core.experiments.table2")
     task = tasks_for("table2", [0], {"steps": ["2000"], "fields": ["16"], "episodes": ["8"]})[0]
     row = run_task(task)
     assert row["status"] == "ok", row["error"]

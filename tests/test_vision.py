@@ -19,7 +19,8 @@ from core.perception.camera import (
 )
 from core.perception.factory import make_mapper
 from core.perception.mapper import GeometricMapper, project_features
-from core.perception.vision import FEATURE_KEYS, OUTLINE_KEYS, VisionMapper
+from core.perception.measurement import FEATURE_KEYS, OUTLINE_KEYS
+from core.perception.vision import VisionMapper
 from core.sim.world import World
 from core.spaces import states as S
 

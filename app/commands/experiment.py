@@ -54,52 +54,56 @@ def _episodes(args, default: int) -> int:
 
 
 def run_table2(args) -> int:
-    from core.experiments import tables as X
+    from core.experiments.rows import table_text
+    from core.experiments.table2 import by_angle_text, table2
 
-    res = X.table2(_load_q(args.qtable), _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
-                   None if args.quiet else _progress("learned policy"), workers=args.workers)
-    text = X.table_text(res["rows"], ["label"], [("paper_success", "paper success"), ("paper_steps", "paper steps"),
-                                                 ("success_seen", "success, seen starts")])
+    res = table2(_load_q(args.qtable), _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
+                 None if args.quiet else _progress("learned policy"), workers=args.workers)
+    text = table_text(res["rows"], ["label"], [("paper_success", "paper success"), ("paper_steps", "paper steps"),
+                                               ("success_seen", "success, seen starts")])
     text += ("\n\nsuccess on the uniform seen starts by their approach angle (robot-ball line vs ball-goal line; "
              "0 = robot behind the ball; 'paper' starts are those within 30 deg):\n")
-    text += X.by_angle_text(res["by_angle"])
+    text += by_angle_text(res["by_angle"])
     return _finish(args, f"Table 2 (paper 7a), starts '{args.starts}', seed {args.seed}; "
                          "steps = actions (state steps), time steps = 33 ms primitives", text, res)
 
 
 def run_delay(args) -> int:
-    from core.experiments import tables as X
+    from core.experiments.robustness import delay
+    from core.experiments.rows import table_text
 
-    res = X.delay(_load_q(args.qtable), _load_q(args.qtable_delayed), _episodes(args, 1000), args.seed, args.starts,
-                  args.delay_frames, args.steps, args.out, None if args.quiet else _progress("policy"),
-                  workers=args.workers)
-    text = X.table_text(res["rows"], ["trained_delay", "eval_delay"],
-                        [("paper_success_a", "paper (A)"), ("paper_success_b", "paper (B)")])
+    res = delay(_load_q(args.qtable), _load_q(args.qtable_delayed), _episodes(args, 1000), args.seed, args.starts,
+                args.delay_frames, args.steps, args.out, None if args.quiet else _progress("policy"),
+                workers=args.workers)
+    text = table_text(res["rows"], ["trained_delay", "eval_delay"],
+                      [("paper_success_a", "paper (A)"), ("paper_success_b", "paper (B)")])
     return _finish(args, "Sensor delay (paper 7b-2), frames of 33 ms. Paper: 75% 'by the policy without delay', "
                          "60% 'by the policy with delay'; (A) both policies on a delayed robot, "
                          "(B) one policy run without and with delay", text, res)
 
 
 def run_sim2real(args) -> int:
-    from core.experiments import tables as X
+    from core.experiments.robustness import sim2real
+    from core.experiments.rows import table_text
 
-    res = X.sim2real(_load_q(args.qtable), _episodes(args, 500), args.seed, args.starts, args.steps, args.out,
-                     None if args.quiet else _progress("policy (geometric mapper)"), workers=args.workers)
-    text = X.table_text(res["rows"], ["condition"], [("paper_success", "paper")])
+    res = sim2real(_load_q(args.qtable), _episodes(args, 500), args.seed, args.starts, args.steps, args.out,
+                   None if args.quiet else _progress("policy (geometric mapper)"), workers=args.workers)
+    text = table_text(res["rows"], ["condition"], [("paper_success", "paper")])
     return _finish(args, "Simulation to real (paper 6.2): the real robot scored about 60%, about 20 points "
                          "below simulation", text, res)
 
 
 def run_gamma(args) -> int:
-    from core.experiments import tables as X
+    from core.experiments.discount import gamma
+    from core.experiments.rows import table_text
 
     gammas = tuple(float(g) for g in args.gammas.split(",") if g.strip())
     if not gammas or not all(0.0 < g < 1.0 for g in gammas):
         raise ValueError(f"--gammas must be comma-separated values in (0, 1), got {args.gammas!r}")
-    res = X.gamma(gammas, _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
-                  None if args.quiet else _progress("policy"), workers=args.workers)
-    text = X.table_text(res["rows"], ["gamma"], [("last_lem_shift", "last LEM shift (step)"),
-                                                  ("shown_primitives", "shown start: time steps")])
+    res = gamma(gammas, _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
+                None if args.quiet else _progress("policy"), workers=args.workers)
+    text = table_text(res["rows"], ["gamma"], [("last_lem_shift", "last LEM shift (step)"),
+                                               ("shown_primitives", "shown start: time steps")])
     return _finish(args, "Discount factor (paper Fig 7 b/c): a small discount (gamma near 1) 'takes many steps "
                          "to ensure the success', a large one (small gamma) 'tries to shoot immediately'; "
                          f"trajectories from start #{res['shown_start']}", text, res)

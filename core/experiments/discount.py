@@ -74,7 +74,6 @@ def _plot_gamma(path, rows, trails, params, episodes, seed):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-
     gs = [r["gamma"] for r in rows]
     n_pics = len(trails)
     fig = plt.figure(figsize=(4 + 3.2 * max(n_pics, 1), 6.5))

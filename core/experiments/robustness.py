@@ -46,8 +46,8 @@ def delay(q=None, q_delayed=None, episodes: int = 1000, seed: int = 0, starts: s
             c = make_controller("learned", params, qtable=qq)
             s = evaluate(c, episodes=episodes, seed=seed, starts=starts, delay_frames=ev, params=params).summary()
             rows.append(summary_row(s, trained_delay=trained, eval_delay=ev,
-                             paper_success_a=reading_a.get((trained, ev), float("nan")),
-                             paper_success_b=reading_b.get((trained, ev), float("nan"))))
+                                    paper_success_a=reading_a.get((trained, ev), float("nan")),
+                                    paper_success_b=reading_b.get((trained, ev), float("nan"))))
     files = []
     if out:
         write_csv(os.path.join(out, "delay.csv"), rows)
@@ -60,6 +60,7 @@ def delay(q=None, q_delayed=None, episodes: int = 1000, seed: int = 0, starts: s
 
 
 def _plot_bars(path, rows, labels, paper_keys: dict, title):
+    """Our success (95% CI) per row, with the paper's figures (``paper_keys``: legend -> row key)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -104,8 +105,8 @@ def sim2real(q=None, episodes: int = 500, seed: int = 0, starts: str = "paper", 
         s = evaluate(c, episodes=episodes, seed=seed, starts=starts, mapper=mapper, noise=noise,
                      params=params).summary()
         rows.append(summary_row(s, mapper=mapper, noise=noise, condition=label, paper_success=paper,
-                         paper_note="real robot, ~100 attempts" if noise == "paper" and mapper == "vision"
-                         else ("Table 2 simulation" if mapper == "geometric" and noise == "none" else "")))
+                                paper_note="real robot, ~100 attempts" if noise == "paper" and mapper == "vision"
+                                else ("Table 2 simulation" if mapper == "geometric" and noise == "none" else "")))
     files = []
     if out:
         write_csv(os.path.join(out, "sim2real.csv"), rows)

@@ -21,7 +21,12 @@ import numpy as np
 
 from core.params import Params
 from core.perception.mapper import classify, project_features
-from core.perception.measurement import BATCH_FIELDS, FEATURE_KEYS, OUTLINE_KEYS, ImageMeasurer
+from core.perception.measurement import (
+    BATCH_FIELDS,
+    FEATURE_KEYS,
+    OUTLINE_KEYS,
+    ImageMeasurer,
+)
 from core.perception.noise import NoiseModel, store_features
 
 BATCH_MIN = 4

@@ -3,7 +3,7 @@
 A *task* is ``(experiment, seed, params)``. Its result is a flat dict of numbers from
 the experiment's adapter: a few lines, registered with ``@experiment``, that call the
 same core function as the single command (``gridworld.search_time``, the runs of
-``run_figure``, ``experiments_eval.table2`` ...) with generators built from the seed,
+``run_figure``, ``table2.table2`` ...) with generators built from the seed,
 so the seed alone fixes the result whichever engine or worker runs it.
 
 Top to bottom:
