@@ -2,7 +2,11 @@
 
 Each hash is of the raw bytes of a Q-table or of per-attempt outcome arrays. A change that
 moves code must leave every one as it is; a change that means to alter behaviour (a new
-reading of the paper) updates them in the same commit and says so.
+reading of the paper) updates them in the same commit and says so. Last such change: at
+a LEM shift every field restarts from the new set and S_k's first window opens then, and
+k updates of one cell in a batch step move it as k sequential Eqn 3 steps (the hashes of
+the learned tables and of the learned policy's evaluations changed; servo, fuzzy, random,
+the grid world and the env did not).
 """
 import hashlib
 
@@ -32,26 +36,26 @@ def _trained():
 
 def test_short_training_run_is_pinned():
     t = _trained()
-    assert [s["step"] for s in t.summary()["shifts"]] == [14112, 58224]
-    assert digest(t.q) == "24a9856cc18926e1"
+    assert [s["step"] for s in t.summary()["shifts"]] == [14112, 23952]
+    assert digest(t.q) == "1666de69918612ed"
 
 
 def test_short_vision_training_run_is_pinned():
     t = Trainer(TrainConfig(steps=60_000, fields=32, seed=5, dt=300, mapper="vision", noise="paper",
                             curriculum="lem-ball-position"))
     t.run()
-    assert digest(t.q) == "bffd6bfcc7deeb1c"
+    assert digest(t.q) == "cfed076ba95ab4be"
 
 
 def test_two_worker_training_run_is_pinned():
     t = Trainer(TrainConfig(steps=40_000, fields=40, seed=2, dt=200, workers=2, chunk=8))
     t.run()
-    assert digest(t.q) == "ee0842e20302b500"
+    assert digest(t.q) == "4580eaa8b620c701"
 
 
 def test_short_evaluations_are_pinned():
     q = _trained().q
-    expected = {"learned": "58a0058e437d1fbd", "servo1": "a7e5f0233b2a42a2", "servo2": "83342392230c3d3c",
+    expected = {"learned": "8f52c6e2d88b2a3e", "servo1": "a7e5f0233b2a42a2", "servo2": "83342392230c3d3c",
                 "fuzzy": "7ce626080da6e227", "random": "e845d2bca46531ec"}
     got = {}
     for name in expected:
@@ -60,7 +64,7 @@ def test_short_evaluations_are_pinned():
     assert got == expected
     r = evaluate(make_controller("learned", qtable=q), episodes=30, seed=1, mapper="vision", noise="paper",
                  delay_frames=2)
-    assert digest(r.outcome, r.actions, r.primitives) == "9f5d4e41c6847313"
+    assert digest(r.outcome, r.actions, r.primitives) == "8a88ceaf66379cf5"
 
 
 def test_grid_world_search_is_pinned():

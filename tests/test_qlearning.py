@@ -8,7 +8,7 @@ from core.files.qtable import (
     qtable_json,
     save_qtable,
 )
-from core.learning.qlearning import new_qtable, q_update
+from core.learning.qlearning import eqn3, new_qtable, q_update
 from core.spaces import states as S
 
 
@@ -24,13 +24,32 @@ def test_eqn3_hand_worked():
     assert q[7, 0] == pytest.approx(0.25)
 
 
-def test_updates_on_one_cell_are_averaged():
+def test_updates_on_one_cell_move_it_as_sequential_updates_would():
     q = new_qtable()
     s = np.array([1, 1, 1, 1])
     a = np.array([0, 0, 0, 0])
     r = np.array([1.0, 0.0, 1.0, 0.0])
     q_update(q, s, a, r, np.zeros(4, int), np.ones(4, bool), alpha=0.5, gamma=0.8)
-    assert q[1, 0] == pytest.approx(0.5 * 0.5)  # alpha times the mean error, not the sum
+    # in field order: 0 -> 0.5 -> 0.25 -> 0.625 -> 0.3125 (averaging errors would give 0.25)
+    assert q[1, 0] == pytest.approx(0.3125)
+
+
+def test_the_closed_form_equals_a_loop_of_scalar_updates():
+    """Issue of batching: k updates of one cell in a step are k sequential Eqn 3 steps in
+    field order, with the targets of the table before the step."""
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        q = rng.random((319, 9))
+        n = int(rng.integers(2, 300))
+        s, a = rng.integers(0, 6, n), rng.integers(0, 3, n)  # few cells: many collide
+        r, s2, term = rng.random(n), rng.integers(0, 319, n), rng.random(n) < 0.3
+        alpha, gamma = float(rng.uniform(0.01, 1.0)), 0.8
+        target = r + np.where(term, 0.0, gamma * q[s2].max(axis=1))
+        loop = q.copy()
+        for i in range(n):
+            loop[s[i], a[i]] = eqn3(loop[s[i], a[i]], target[i] - loop[s[i], a[i]], alpha)
+        q_update(q, s, a, r, s2, term, alpha, gamma)
+        np.testing.assert_allclose(q, loop, rtol=0, atol=1e-12)
 
 
 def _chain_model(n=6):
@@ -75,7 +94,7 @@ def test_batched_learning_matches_sequential_learning():
 
 
 def test_summing_instead_of_averaging_would_diverge():
-    """Why q_update averages: 64 summed updates on one cell overshoot by 64 alpha."""
+    """Why updates of one cell are not summed: 64 summed updates overshoot by 64 alpha."""
     q = new_qtable()
     for _ in range(5):
         s = np.zeros(64, int)
@@ -86,7 +105,7 @@ def test_summing_instead_of_averaging_would_diverge():
     for _ in range(5):
         q_update(q2, np.zeros(64, int), np.zeros(64, int), np.ones(64), np.zeros(64, int), np.ones(64, bool), 0.25,
                  0.8)
-    assert 0 < q2[0, 0] < 1
+    assert 0 < q2[0, 0] <= 1  # sequential updates towards the target 1 never pass it
 
 
 def test_qtable_files_round_trip(tmp_path):

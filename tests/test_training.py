@@ -70,3 +70,57 @@ def test_fig8_experiment_writes_curves_for_every_run(tmp_path):
     assert (tmp_path / "fig8.png").stat().st_size > 1000
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["lem"]["steps"] >= 40000
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_sets_first_window_holds_only_attempts_started_from_it(monkeypatch, workers):
+    """Eqns 4-8 under batching: at a shift every field restarts from S_k at once (every
+    worker too), and S_k's first check comes dt updates after that, so S_k is judged on
+    experience from S_k only."""
+    from core.learning import fieldsim, lem
+
+    started = {}  # id(sim) -> stage key of each field's current attempt
+
+    real_place = fieldsim.FieldSim.place_starts
+
+    def place(self, idx, key, start_mask):
+        started.setdefault(id(self), np.zeros(self.n, dtype=int))[idx] = key
+        return real_place(self, idx, key, start_mask)
+
+    checks = []
+    real_check = lem.Curriculum.check
+
+    def check(self, q, step, updates):
+        if workers == 1:  # the fields live in this process: look at every field's attempt
+            checks.append((self.stage, started[next(iter(started))].copy(), updates))
+        return real_check(self, q, step, updates)
+
+    from core.learning import parallel
+
+    restarts = []
+    real_restart = parallel.WorkerPool.restart
+
+    def restart(self, stage, q, eps):
+        restarts.append(stage)
+        return real_restart(self, stage, q, eps)
+
+    monkeypatch.setattr(fieldsim.FieldSim, "place_starts", place)
+    monkeypatch.setattr(lem.Curriculum, "check", check)
+    monkeypatch.setattr(parallel.WorkerPool, "restart", restart)
+    t = Trainer(TrainConfig(steps=300_000, fields=96, dt=300, alpha=0.25, seed=1, workers=workers, chunk=8))
+    t.run()
+    shifts = t.curriculum.shifts
+    assert len(shifts) >= 1
+    if workers == 2:  # every worker was told at once, once per shift
+        assert restarts == [sh["to_stage"] for sh in shifts]
+    if workers == 1:
+        for stage, keys, _ in checks:
+            if stage > 1:
+                assert (keys == stage).all()  # every field's attempt began from S_stage
+    # no check of S_k falls within dt updates of the shift into it
+    recs = [m for m in t.metrics]
+    for sh in shifts:
+        later = [m for m in recs if m["updates"] > sh["updates"]]
+        if later:
+            assert later[0]["updates"] - sh["updates"] >= t.config.dt
+            assert later[0]["stage"] == sh["to_stage"]

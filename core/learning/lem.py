@@ -130,6 +130,10 @@ class Curriculum:
                 self.converged = True
         return rec
 
+    def open_window(self, q: np.ndarray) -> None:
+        """The current set's first window starts now: its reference max Q is today's."""
+        self._prev_max = q.max(axis=1)
+
     def state_dict(self) -> dict:
         return {"name": self.name, "stage": self.stage, "shifts": list(self.shifts), "converged": self.converged,
                 "prev_max": None if self._prev_max is None else self._prev_max.tolist(),

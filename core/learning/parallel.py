@@ -5,8 +5,8 @@ generator (``SeedSequence(seed).spawn(workers)``). The learner sends every worke
 chunk command (the current LEM stage, and Q when the behaviour policy reads it), the
 workers simulate ``chunk`` primitives, and the learner then applies their transitions
 step by step, in worker order, exactly as a single process applies one batch per step
-(Eqn 3 with averaged cell errors, the LEM check every dt). A stage shift takes effect
-at the next chunk. Same seed and same number of workers give the same Q-table.
+(Eqn 3 with averaged cell errors, the LEM check every dt). A stage shift reaches every
+worker at once at the end of its chunk, where every field restarts from the new set. Same seed and same number of workers give the same Q-table.
 
 Checkpoints (core/learning/trainer_state.py) fall on chunk boundaries: ``get_state`` returns a
 worker's plain simulation state, ``set_state`` rebuilds its simulation from one.
@@ -39,6 +39,11 @@ def _worker(conn, n_fields, seed_seq, params, mapper, noise, delay_frames, curri
         if msg[0] == "stop":
             conn.close()
             return
+        if msg[0] == "restart":
+            _, stage, q, eps = msg
+            sim.start_attempts(np.arange(n_fields), stage, mask(stage), q, eps)
+            conn.send(("ok", ""))
+            continue
         if msg[0] == "get_state":
             conn.send(sim_state(sim))
             continue
@@ -86,6 +91,13 @@ class WorkerPool:
         for c in self.conns:
             c.send(("run", k, stage, q, eps))
         return [c.recv() for c in self.conns]
+
+    def restart(self, stage, q, eps):
+        """Every worker starts a new attempt on every field from stage's set, at once."""
+        for c in self.conns:
+            c.send(("restart", stage, q, eps))
+        for c in self.conns:
+            c.recv()
 
     def get_states(self):
         for c in self.conns:
@@ -135,6 +147,9 @@ def run_parallel(trainer, pool: WorkerPool, target: int, chunk: int, progress=No
                 offs[j] = (i0 + n, c0 + m)
             trainer.learn(np.concatenate(ss), np.concatenate(aa), np.concatenate(oo), np.concatenate(s2s),
                           np.concatenate(cc))
+        if trainer.restart_pending:  # a shift in this chunk: every worker restarts every field from S_k, at once
+            pool.restart(trainer.curriculum.stage, trainer.q if eps < 1.0 else None, eps)
+            trainer.open_window()
         if progress is not None and time.perf_counter() - last >= progress_every:
             last = time.perf_counter()
             progress(trainer)

@@ -80,6 +80,7 @@ def train(config: TrainConfig, params: Params | None = None) -> dict:
     q = new_qtable()
     curriculum = Curriculum(c.curriculum, c.alpha, c.gamma, c.dt, c.stop_after)
     primitives = updates = attempts = goals = 0
+    next_check = c.dt  # updates at which the next LEM check falls
 
     # the environment: one field, its camera's state mapper, the robot speeds of the 9 primitives (Eqn 9)
     world = World(1, params.field)
@@ -128,8 +129,16 @@ def train(config: TrainConfig, params: Params | None = None) -> dict:
         updates += 1
 
         # LEM (Eqns 4-8) every dt state-change steps: shift S_i -> S_i+1 once Delta Q < epsilon
-        if updates % c.dt == 0:
-            curriculum.check(q, primitives, updates)
+        if updates >= next_check:
+            next_check += c.dt
+            if curriculum.check(q, primitives, updates)["shifted"]:
+                # the field starts over from the new set at once, and S_i+1's first window
+                # opens now: S_i+1 is judged only on experience from S_i+1
+                s_now = new_attempt()
+                attempt_primitives = 0
+                a_next = behaviour(rng, q, s_now, c.explore_epsilon)
+                curriculum.open_window(q)
+                next_check = updates + c.dt
 
         s, a, action_primitives = s_now, a_next, 0
 

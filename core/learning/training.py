@@ -48,6 +48,7 @@ class Trainer:
         self.recent_n = 0
         self.metrics: list[dict] = []
         self.next_check = c.dt  # updates at which the next LEM check falls
+        self.restart_pending = False  # a shift happened; the fields restart from the new set next
         self.wall_s = 0.0
         self._run_t0 = None  # perf_counter at the start of the run() in progress
         self.next_checkpoint = 0 if c.checkpoint_every else None  # primitives at which the next one falls
@@ -80,7 +81,19 @@ class Trainer:
         self.primitives += c.fields
         self.learn(end.state, end.action, end.outcome, end.next_state, codes)
         self.last_end = end
+        if self.restart_pending:
+            cur = self.curriculum
+            self.sim.start_attempts(np.arange(c.fields), cur.stage, cur.start_mask, self.q, c.explore_epsilon)
+            self.open_window()
         return end
+
+    def open_window(self) -> None:
+        """Every field has just started an attempt from the new set S_k: S_k's first Delta t
+        window opens now (its reference max Q is taken now), so S_k is judged only on
+        experience from S_k (Eqns 4-8 read for N fields)."""
+        self.curriculum.open_window(self.q)
+        self.next_check = self.updates + self.config.dt
+        self.restart_pending = False
 
     def learn(self, s, a, outcome, s_next, codes) -> None:
         """Eqn 3 on the actions that ended in one step, then the LEM check every dt."""
@@ -92,12 +105,14 @@ class Trainer:
         r = np.where(outcome == GOAL, self.params.learning.reward_goal, 0.0)
         q_update(self.q, s, a, r, s_next, outcome != 0, c.alpha, c.gamma)
         self.updates += len(s)
-        if self.updates >= self.next_check:
+        if self.updates >= self.next_check and not self.restart_pending:
             rec = self.curriculum.check(self.q, self.primitives, self.updates)
             rec["attempts"] = self.attempts
             rec["success_recent"] = self.success_recent()
             self._append_metric(rec)
             self.next_check += c.dt * max(1, (self.updates - self.next_check) // c.dt + 1)
+            # a shift restarts every field from the new set, at once (step() or the end of the chunk)
+            self.restart_pending = bool(rec["shifted"])
 
     def _record_attempts(self, code: np.ndarray) -> None:
         n = len(code)
