@@ -93,7 +93,8 @@ _HIDDEN = ("/curve_", "/ci95_lo", "/ci95_hi", "/episodes", "/paper_", "_censored
 # the paper's figure beside ours; it counts steps of 33 ms (core/experiments/controllers.py), our mean_time_steps.
 # delay: the paper's sentence has two readings, A and B (core/experiments/robustness.py)
 _PAPER = {"/success": (("/paper_success", ""), ("/paper_success_a", " (A)"), ("/paper_success_b", " (B)")),
-          "/mean_time_steps": (("/paper_steps", ""),)}
+          "/mean_time_steps": (("/paper_steps", ""),),
+          "/shift1_step": (("/paper_shift1_step", ""),), "/shift2_step": (("/paper_shift2_step", ""),)}
 
 
 def _table(report, swept: list[str]) -> list[str]:

@@ -16,7 +16,7 @@ import numpy as np
 from core.experiments import fits
 from core.experiments import gridworld as gw
 from core.experiments.discount import gamma as gamma_experiment
-from core.experiments.figures import runs_for
+from core.experiments.figures import PAPER_FIG8, runs_for
 from core.experiments.policy import train_policy
 from core.experiments.robustness import delay, sim2real
 from core.experiments.table2 import table2
@@ -98,7 +98,7 @@ def fig6_task(seed, n_min, n_max, max_steps, alpha, gamma, p_move, after_last, b
 
 def _train_defaults() -> dict:
 
-    return dict(steps=12_000_000, fields=512, curve_points=10, alpha=LearningParams.alpha,
+    return dict(steps=TrainConfig.steps, fields=TrainConfig.fields, curve_points=10, alpha=LearningParams.alpha,
                 gamma=LearningParams.gamma, dt=LearningParams.dt, mapper="geometric", noise="none",
                 delay_frames=0, explore_epsilon=1.0)
 
@@ -125,6 +125,8 @@ def _figure_task(figure: str, seed: int, steps: int, fields: int, curve_points: 
         for j in range(1, trainer.curriculum.last_stage if trainer.curriculum.m else 1):
             shift = s["shifts"][j - 1]["step"] if j <= len(s["shifts"]) else math.nan
             out[f"{name}/shift{j}_step"] = shift
+            if name == "lem" and figure == "fig8":  # the paper's arrows in Fig 8, about 1.5M and 4.7M
+                out[f"{name}/paper_shift{j}_step"] = PAPER_FIG8["shifts_M"][j - 1] * 1e6
         out.update({f"{name}/{k}": s[k] for k in ("stage", "converged", "updates", "attempts", "goals",
                                                   "success_recent")})
     return out
