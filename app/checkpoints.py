@@ -41,7 +41,7 @@ from core.learning.trainer_state import check_trainer_state
 from core.learning.training import Trainer
 
 from .session import train_config
-from .settings import TrainSettings
+from .settings import CONFIG_SETTINGS, TrainSettings
 
 SETTINGS_FILE = "serve.json"
 UPLOADED_FILE = "uploaded.npz"
@@ -72,8 +72,7 @@ def settings_for(meta: dict, saved: dict | None) -> TrainSettings:
                 return s
         except (ValidationError, ValueError):
             pass
-    return TrainSettings(curriculum=config.curriculum, alpha=config.alpha, gamma=config.gamma, dt=config.dt,
-                         seed=config.seed, mapper=config.mapper, noise=config.noise, fields=config.fields, mode="fast")
+    return TrainSettings(**{k: getattr(config, k) for k in CONFIG_SETTINGS}, mode="fast")
 
 
 def _read_json(path: str) -> dict | None:

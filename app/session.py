@@ -4,7 +4,8 @@ mode, optionally a fixed policy on its own field (``PolicyPlayer``).
 No threads here: ``Session`` is owned by one worker thread (app/worker.py), which is
 the only caller of its methods. Settings fall into three kinds:
 
-* ``EXPERIMENT`` (curriculum, seed, mapper, noise): a new experiment, fresh Q-table;
+* ``EXPERIMENT`` (curriculum, seed, mapper, noise: every TrainConfig setting that is not
+  a layout or live one): a new experiment, fresh Q-table;
 * ``LAYOUT`` (fields, mode): the trainer is rebuilt but keeps what was learned
   (Q-table, LEM stage, counters, learning curve), so a student can train fast and
   then watch the result;
@@ -29,11 +30,11 @@ from core.sim.starts import sample_anywhere
 from core.sim.world import GOAL, NONE, OUT, World
 from core.spaces.actions import LEFT_COMMAND, RIGHT_COMMAND
 
-from .settings import TrainSettings
+from .settings import CONFIG_SETTINGS, TrainSettings
 
-EXPERIMENT = ("curriculum", "seed", "mapper", "noise")
 LAYOUT = ("fields", "mode")
 LIVE = ("alpha", "gamma", "dt")
+EXPERIMENT = tuple(k for k in CONFIG_SETTINGS if k not in LAYOUT + LIVE)
 STEP_UNITS = ("primitive", "action", "attempt")
 TRAIL_LENGTH = 90  # robot positions of field 0 kept for the fading trail (3 s of play)
 START_BATCH = 64  # watch-mode starts drawn at a time (the sequence does not depend on it)
@@ -41,9 +42,9 @@ MAX_STARTS = 4096  # chosen: the watch-mode start sequence repeats after this ma
 
 
 def train_config(s: TrainSettings) -> TrainConfig:
-    fields = 1 if s.mode == "watch" else s.fields
-    return TrainConfig(curriculum=s.curriculum, seed=s.seed, fields=fields, mapper=s.mapper, noise=s.noise,
-                       alpha=s.alpha, gamma=s.gamma, dt=s.dt).validate()
+    """The trainer's config: every TrainConfig setting of ``s`` (one field in watch mode)."""
+    given = {k: getattr(s, k) for k in CONFIG_SETTINGS}
+    return TrainConfig(**{**given, "fields": 1 if s.mode == "watch" else s.fields}).validate()
 
 
 

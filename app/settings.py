@@ -1,87 +1,84 @@
-"""Settings, validated with pydantic: the server's (``ServeSettings``) and the trainer's
+"""Settings, validated with pydantic: the server's (``ServeSettings``, also read from
+``LEMSOCCER_*`` environment variables by pydantic-settings) and the trainer's
 (``TrainSettings``, what ``PUT /api/settings`` and the viser controls accept).
 
 ``TrainSettings`` covers the knobs a student turns while watching: the curriculum,
 Eqn 3's alpha and gamma, the LEM check interval dt, the seed, the state mapper and its
 noise, the number of fields and the speed (``mode``), and in watch mode which policy
-drives the robot. Bad values are refused with a reason and change nothing.
+drives the robot. Bad values are refused with a reason and change nothing. It is
+generated from ``TrainConfig``'s fields (app/train_fields.py): each setting's type,
+default and description come from there, its range and choices from ``EXTRAS``.
 """
 from __future__ import annotations
 
-import os
-from typing import Literal
+import dataclasses
+from typing import Literal, Optional
 
-from pydantic import BaseModel, ConfigDict, Field
-
-from core.learning.config import TrainConfig
-from core.params import LearningParams
+from pydantic import BaseModel, ConfigDict, Field, create_model
+from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from .ports import is_loopback
+from .train_fields import DASHBOARD_ONLY, MAX_FIELDS, MODES, POLICIES, specs
 
-MODES = ("watch", "fast")
-"watch: one field in real time (30 Hz), every primitive drawn; fast: all fields at full speed."
-POLICIES = ("learn", "greedy", "servo1", "servo2", "fuzzy", "uploaded")
-"""Who drives the robot in watch mode: learn (LEM's random exploration, learning),
-greedy (the learned Q-table, no learning), the baseline controllers of paper 7
-(servo1, servo2, fuzzy) or an uploaded Q-table (greedy)."""
-MAX_FIELDS = 4096
-"chosen: the dashboard's limit on fields (the headless trainer allows 65536)."
+__all__ = ["CONFIG_SETTINGS", "MAX_FIELDS", "MODES", "POLICIES", "ServeEnvironment", "ServeSettings", "SettingsPatch",
+           "TrainSettings", "setting_rows", "settings_models"]
 
 
-class TrainSettings(BaseModel):
-    """Everything the background worker accepts. Unknown keys are refused."""
-
+class _TrainSettingsBase(BaseModel):
     model_config = ConfigDict(extra="forbid")
-
-    curriculum: Literal["lem-goal-size", "lem-ball-position", "none"] = "lem-goal-size"
-    "LEM on goal size (paper Fig 8), on ball position (Fig 9), or none (starts anywhere)."
-    alpha: float = Field(LearningParams.alpha, gt=0.0, le=1.0)
-    "Learning rate of Eqn 3."
-    gamma: float = Field(LearningParams.gamma, gt=0.0, lt=1.0)
-    "Discount factor (paper 4.1c: 0.8)."
-    dt: int = Field(LearningParams.dt, ge=1, le=10_000_000)
-    "LEM check interval in state-change steps (paper 6.1: 3000)."
-    seed: int = Field(0, ge=0, le=2**32 - 1)
-    "Seed of the trainer's random generator (and of the watch-mode start sequence)."
-    mapper: Literal["geometric", "vision"] = "geometric"
-    "geometric (exact projection) or vision (OpenCV image)."
-    noise: Literal["none", "paper"] = "none"
-    "Sensor noise preset (paper 7b)."
-    fields: int = Field(TrainConfig.fields, ge=1, le=MAX_FIELDS)
-    "Fields simulated side by side in fast mode (watch mode always shows one)."
-    mode: Literal["watch", "fast"] = "fast"
-    "watch (one field, 30 Hz) or fast (all fields, full speed)."
-    policy: Literal["learn", "greedy", "servo1", "servo2", "fuzzy", "uploaded"] = "learn"
-    "Watch mode only: who drives the robot."
 
     def merged(self, changes: dict) -> "TrainSettings":
         """A validated copy with ``changes`` applied (raises pydantic.ValidationError)."""
-        return TrainSettings.model_validate({**self.model_dump(), **changes})
+        return type(self).model_validate({**self.model_dump(), **changes})
 
 
-class SettingsPatch(BaseModel):
-    """Body of ``PUT /api/settings``: any subset of ``TrainSettings``."""
-
+class _PatchBase(BaseModel):
     model_config = ConfigDict(extra="forbid")
-
-    curriculum: Literal["lem-goal-size", "lem-ball-position", "none"] | None = None
-    alpha: float | None = Field(None, gt=0.0, le=1.0)
-    gamma: float | None = Field(None, gt=0.0, lt=1.0)
-    dt: int | None = Field(None, ge=1, le=10_000_000)
-    seed: int | None = Field(None, ge=0, le=2**32 - 1)
-    mapper: Literal["geometric", "vision"] | None = None
-    noise: Literal["none", "paper"] | None = None
-    fields: int | None = Field(None, ge=1, le=MAX_FIELDS)
-    mode: Literal["watch", "fast"] | None = None
-    policy: Literal["learn", "greedy", "servo1", "servo2", "fuzzy", "uploaded"] | None = None
 
     def changes(self) -> dict:
         return self.model_dump(exclude_none=True)
 
 
+def setting_rows(fields=None) -> list[tuple[str, object, object, dict, str]]:
+    """(name, annotation, default, limits, description) of every dashboard setting: the
+    TrainConfig fields it offers (``fields``: TrainConfig's by default), then
+    ``DASHBOARD_ONLY``."""
+    rows = []
+    for s in specs(fields):
+        if s.extra.dashboard:
+            annotation = s.type if s.extra.choices is None else Literal[tuple(s.extra.choices)]
+            if s.optional and s.extra.choices is not None:
+                annotation = Optional[annotation]
+            rows.append((s.name, annotation, s.default, s.extra.limits, s.doc))
+    for name, (choices, default, doc) in DASHBOARD_ONLY.items():
+        rows.append((name, Literal[tuple(choices)], default, {}, doc))
+    return rows
+
+
+def settings_models(fields=None) -> tuple[type[BaseModel], type[BaseModel]]:
+    """(TrainSettings, SettingsPatch) from ``setting_rows(fields)``: the settings, and the
+    body of ``PUT /api/settings`` (the same fields and ranges, each optional)."""
+    rows = setting_rows(fields)
+    full = {name: (annotation, Field(... if default is dataclasses.MISSING else default, description=doc, **limits))
+            for name, annotation, default, limits, doc in rows}
+    some = {name: (Optional[annotation], Field(None, description=doc, **limits))
+            for name, annotation, _, limits, doc in rows}
+    settings = create_model("TrainSettings", __base__=_TrainSettingsBase, __module__=__name__,
+                            __doc__="Everything the background worker accepts. Unknown keys are refused.", **full)
+    patch = create_model("SettingsPatch", __base__=_PatchBase, __module__=__name__,
+                         __doc__="Body of ``PUT /api/settings``: any subset of ``TrainSettings``.", **some)
+    return settings, patch
+
+
+TrainSettings, SettingsPatch = settings_models()
+CONFIG_SETTINGS = tuple(s.name for s in specs() if s.extra.dashboard)
+"The settings that are TrainConfig fields (passed on to the trainer), in TrainConfig's order."
+
+
 class ServeSettings(BaseModel):
-    """How ``lemsoccer serve`` runs; every field can also come from a ``LEMSOCCER_<NAME>``
-    environment variable (the FastAPI settings pattern, without the extra package)."""
+    """How ``lemsoccer serve`` runs. ``ServeSettings(...)`` takes the values given;
+    ``ServeSettings.from_env(...)`` also reads every field from a ``LEMSOCCER_<NAME>``
+    environment variable (pydantic-settings, ``ServeEnvironment``)."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -129,10 +126,15 @@ class ServeSettings(BaseModel):
 
     @classmethod
     def from_env(cls, **overrides) -> "ServeSettings":
-        values = {}
-        for name in cls.model_fields:
-            raw = os.environ.get(f"LEMSOCCER_{name.upper()}")
-            if raw:  # unset or empty: the default
-                values[name] = raw
-        values.update({k: v for k, v in overrides.items() if v is not None})
-        return cls.model_validate(values)
+        """The settings from ``LEMSOCCER_<NAME>`` variables (unset or empty: the default),
+        ``overrides`` that are not None taking precedence."""
+        given = {k: v for k, v in overrides.items() if v is not None}
+        return cls(**dict(ServeEnvironment(**given)))
+
+
+class ServeEnvironment(BaseSettings, ServeSettings):
+    """``ServeSettings`` that reads the environment (pydantic-settings): only ``from_env``
+    builds one, so a ``ServeSettings(...)`` of a test never picks up the shell's variables."""
+
+    model_config = SettingsConfigDict(env_prefix="LEMSOCCER_", env_ignore_empty=True, extra="forbid",
+                                      title="ServeSettings")  # the name its validation errors give

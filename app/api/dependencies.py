@@ -1,14 +1,17 @@
 """Dependencies of the routers: the running services, injected with ``Depends`` (tests
-replace them through ``app.dependency_overrides``)."""
+replace them through ``app.dependency_overrides``), each declared once as an
+``Annotated`` alias that the routes name as a parameter's type (``worker: WorkerDep``)."""
 from __future__ import annotations
 
 import asyncio
+from typing import Annotated
 
-from fastapi import HTTPException, Request
+from fastapi import Depends, HTTPException, Request
 
 from ..services import Services
 from ..settings import ServeSettings
 from ..worker import Busy, Conflict, Refused, TrainingWorker
+from .security import require_token
 
 COMMAND_TIMEOUT_S = 120.0  # one attempt on 4096 fields is the slowest command
 
@@ -24,6 +27,13 @@ def get_serve_settings(request: Request) -> ServeSettings:
 
 def get_worker(request: Request) -> TrainingWorker:
     return request.app.state.services.worker
+
+
+ServicesDep = Annotated[Services, Depends(get_services)]
+ServeSettingsDep = Annotated[ServeSettings, Depends(get_serve_settings)]
+WorkerDep = Annotated[TrainingWorker, Depends(get_worker)]
+TOKEN_REQUIRED = Depends(require_token)
+"In ``dependencies=[TOKEN_REQUIRED]`` of every router or route that changes something (app/api/security.py)."
 
 
 async def run_command(worker: TrainingWorker, name: str, *args):

@@ -7,8 +7,9 @@ and every control, settings and upload endpoint then asks for it, as
 camera, metrics, downloads, the page itself) stays open, so a class can watch what
 the teacher steers. A token set on loopback is required all the same.
 
-The routers declare ``Depends(require_token)``; tests/test_security.py walks the app's
-routes, so a new route that changes something but forgot it fails there.
+The routers declare it as ``dependencies=[TOKEN_REQUIRED]`` (app/api/dependencies.py);
+tests/test_security.py walks the app's routes, so a new route that changes something but
+forgot it fails there.
 """
 from __future__ import annotations
 

@@ -15,30 +15,14 @@ import os
 import sys
 import time
 
+from core.learning.config import TrainConfig, config_fields
+
+from ..train_fields import add_config_flags
+
 
 def register(sub) -> None:
-    from core.learning.config import TrainConfig
-
-    d = TrainConfig()
     p = sub.add_parser("train", help="train a Q-table (LEM on goal size by default)")
-    p.add_argument("--curriculum", default=d.curriculum, choices=["lem-goal-size", "lem-ball-position", "none"])
-    p.add_argument("--steps", type=int, default=d.steps, help=f"primitive steps of 33 ms in all (default {d.steps:,})")
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--fields", type=int, default=d.fields, help="fields simulated side by side")
-    p.add_argument("--mapper", default=d.mapper, choices=["geometric", "vision"])
-    p.add_argument("--noise", default=d.noise, choices=["none", "paper"])
-    p.add_argument("--delay-frames", type=int, default=d.delay_frames)
-    p.add_argument("--alpha", type=float, default=d.alpha)
-    p.add_argument("--gamma", type=float, default=d.gamma)
-    p.add_argument("--dt", type=int, default=d.dt, help="LEM check interval in state-change steps")
-    p.add_argument("--stop-after", type=int, default=None, help="partial knowledge: stay in S_j after stage j")
-    p.add_argument("--explore-epsilon", type=float, default=d.explore_epsilon,
-                   help="probability of a random action (1.0: random behaviour, the paper's LEM)")
-    p.add_argument("--workers", type=int, default=2,
-                   help="processes simulating fields (default 2, one per core here; same seed and workers, same Q-table)")
-    p.add_argument("--checkpoint-every", type=int, default=5_000_000,
-                   help="checkpoint interval in primitive steps, into OUT/checkpoints/ (default 5,000,000; 0: none)."
-                        " Part of the run: each checkpoint rebuilds the simulation")
+    add_config_flags(p)  # one per TrainConfig field: --curriculum, --steps, --delay-frames ...
     p.add_argument("--resume", metavar="DIR", default=None,
                    help="continue the run in DIR (its --out folder, or its checkpoints/ folder) from the newest whole"
                         " checkpoint; settings come from the checkpoint (a flag that differs is refused, except"
@@ -51,21 +35,17 @@ def register(sub) -> None:
     p.set_defaults(func=run, flag_defaults={k: p.get_default(k) for k in CONFIG_FLAGS})
 
 
-# the TrainConfig fields set by flags of the same name
-CONFIG_FLAGS = ("curriculum", "steps", "seed", "fields", "mapper", "noise", "delay_frames", "alpha", "gamma", "dt",
-                "stop_after", "explore_epsilon", "workers", "checkpoint_every")
+# the TrainConfig fields, each set by the flag of the same name (app/train_fields.py)
+CONFIG_FLAGS = tuple(name for name, *_ in config_fields())
 
 
 def config_from_args(args):
-    from core.learning.config import TrainConfig
-
     return TrainConfig(**{k: getattr(args, k) for k in CONFIG_FLAGS}).validate()
 
 
 def resume_from_args(args):
     """(trainer, checkpoint folder) continuing ``args.resume``; refuses flags that differ from its config."""
     from core.files.checkpoints import find_checkpoint, set_aside
-    from core.learning.config import TrainConfig
     from core.learning.training import Trainer
 
     folder = checkpoint_folder(args.resume)

@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import threading
 
-from fastapi import APIRouter, Depends, Query, Response
+from fastapi import APIRouter, Query, Response
 
 from ... import views
-from ..dependencies import get_services
+from ..dependencies import ServicesDep
+from ..schemas import content
 
 router = APIRouter(prefix="/api", tags=["camera"])
 
@@ -33,8 +34,10 @@ def camera_headers(version: int) -> dict:
     return {"Cache-Control": "no-store", "X-Snapshot": str(version)}
 
 
-@router.get("/camera.png", response_class=Response, responses={200: {"content": {"image/png": {}}}})
-async def camera(annotated: bool = Query(True, description="outline the detections, write the state"),
-                 services=Depends(get_services)) -> Response:
+@router.get("/camera.png", response_class=Response, responses={200: content("image/png", binary=True)})
+async def camera(services: ServicesDep,
+                 annotated: bool = Query(True, description="outline the detections, write the state")) -> Response:
+    """Field 0 through the robot's camera as PNG: the detections outlined and the state
+    written on it, or with ``annotated=false`` the plain 80 x 60 image."""
     data, version = camera_png(services, annotated)
     return Response(data, media_type="image/png", headers=camera_headers(version))

@@ -5,26 +5,27 @@ import csv
 import io
 from typing import Literal
 
-from fastapi import APIRouter, Depends, Query, Response
+from fastapi import APIRouter, Query, Response
 from fastapi.responses import JSONResponse
 
 from ...commands.train import METRIC_COLUMNS
 from ...gui import curve_rows
 from ...snapshot import finite
-from ..dependencies import get_worker
+from ..dependencies import WorkerDep
+from ..schemas import Metrics, content
 
 router = APIRouter(prefix="/api", tags=["metrics"])
 
 
-@router.get("/metrics")
-def metrics(format: Literal["json", "csv"] = "json",
-                  max_points: int | None = Query(None, ge=2, le=100_000,
-                                                 description="thin to about this many records (shifts kept)"),
-                  worker=Depends(get_worker)):
+@router.get("/metrics", response_model=Metrics, responses={200: content("text/csv")})
+def metrics(worker: WorkerDep, format: Literal["json", "csv"] = "json",
+            max_points: int | None = Query(None, ge=2, le=100_000,
+                                           description="thin to about this many records (shifts kept)")) -> Response:
     """Columns: step, updates, stage, sum_max_q (over S1+S2+S3, paper Fig 8),
     sum_max_q_stage, delta_q (Eqn 5), delta_q_all, epsilon (Eqn 8), shifted, attempts,
-    success_recent. A plain ``def``: FastAPI runs it in its thread pool, so a long
-    history never holds up the event loop."""
+    success_recent: JSON (``Metrics``) or, with ``format=csv``, a CSV file. A plain
+    ``def``: FastAPI runs it in its thread pool, so a long history never holds up the
+    event loop; the records are sent as they are (not validated one by one)."""
     snap = worker.snapshot
     rows = snap.metric_rows()
     if max_points is not None:

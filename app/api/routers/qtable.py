@@ -2,7 +2,7 @@
 app/uploads.py)."""
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, HTTPException, Request, Response
+from fastapi import APIRouter, HTTPException, Request, Response
 
 from core.files.qtable import (
     MAX_QTABLE_BYTES,
@@ -12,8 +12,8 @@ from core.files.qtable import (
 )
 
 from ...uploads import parse_qtable, sniff
-from ..dependencies import get_worker, run_command
-from ..security import require_token
+from ..dependencies import TOKEN_REQUIRED, WorkerDep, run_command
+from ..schemas import QTableJSON, Uploaded, content
 
 router = APIRouter(prefix="/api", tags=["qtable"])
 
@@ -22,23 +22,23 @@ def _meta(snap) -> dict:
     return {"settings": snap.settings, "steps": snap.steps, "updates": snap.updates, "stage": snap.learner["stage"]}
 
 
-@router.get("/qtable.npz", response_class=Response,
-            responses={200: {"content": {"application/octet-stream": {}}}})
-async def qtable_npz(worker=Depends(get_worker)) -> Response:
+@router.get("/qtable.npz", response_class=Response, responses={200: content("application/octet-stream", binary=True)})
+async def qtable_npz(worker: WorkerDep) -> Response:
     """q (319 x 9), labels, actions, version, meta: load with ``numpy.load(f)``."""
     snap = worker.snapshot
     return Response(qtable_npz_bytes(snap.q, meta=_meta(snap)), media_type="application/octet-stream",
                     headers={"Content-Disposition": 'attachment; filename="qtable.npz"'})
 
 
-@router.get("/qtable.csv", response_class=Response, responses={200: {"content": {"text/csv": {}}}})
-async def qtable_csv_file(worker=Depends(get_worker)) -> Response:
+@router.get("/qtable.csv", response_class=Response, responses={200: content("text/csv")})
+async def qtable_csv_file(worker: WorkerDep) -> Response:
+    """One row per state: state, label, then Q(s, a) of the 9 actions (FF, FS ... BB)."""
     return Response(qtable_csv(worker.snapshot.q), media_type="text/csv",
                     headers={"Content-Disposition": 'attachment; filename="qtable.csv"'})
 
 
-@router.get("/qtable.json")
-async def qtable_json_file(worker=Depends(get_worker)) -> dict:
+@router.get("/qtable.json", response_model=QTableJSON)
+async def qtable_json_file(worker: WorkerDep) -> dict:
     return qtable_json(worker.snapshot.q)
 
 
@@ -85,10 +85,11 @@ async def uploaded_bytes(request: Request) -> bytes:
     return await upload.read(MAX_QTABLE_BYTES + 1)
 
 
-@router.put("/qtable", dependencies=[Depends(require_token)], openapi_extra={"requestBody": {"content": UPLOAD_TYPES}},
+@router.put("/qtable", response_model=Uploaded, dependencies=[TOKEN_REQUIRED],
+            openapi_extra={"requestBody": {"content": UPLOAD_TYPES}},
             responses={400: {"description": "not a valid Q-table (the reason in detail)"},
                        413: {"description": "file too large"}})
-async def put_qtable(request: Request, worker=Depends(get_worker)) -> dict:
+async def put_qtable(request: Request, worker: WorkerDep) -> dict:
     """Upload a Q-table: .npz, .csv or .json, as the downloads give them (raw body, or a
     multipart field ``file``; the format is read from the file itself). It is validated
     (shape 319 x 9, finite numbers, matching state labels, version, no pickles); a bad file

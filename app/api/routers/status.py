@@ -1,23 +1,23 @@
 """Status and configuration: what the dashboard polls and where the viser scene lives."""
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Request, Response
+from fastapi import APIRouter, Request, Response
 
-from ..dependencies import get_serve_settings, get_services, get_worker
-from ..security import require_token
+from ..dependencies import TOKEN_REQUIRED, ServeSettingsDep, ServicesDep, WorkerDep
+from ..schemas import Auth, Config, Status
 
 router = APIRouter(prefix="/api", tags=["status"])
 
 
-@router.get("/status", response_class=Response, responses={200: {"content": {"application/json": {}}}})
-async def status(worker=Depends(get_worker)) -> Response:
+@router.get("/status", response_model=Status)
+async def status(worker: WorkerDep) -> Response:
     """Run state, counters, LEM stage, and field 0: state label, action, Q(s, .), poses
-    (encoded once per snapshot)."""
+    (encoded once per snapshot, sent as it is)."""
     return Response(worker.snapshot.status_json, media_type="application/json")
 
 
-@router.get("/config")
-async def config(request: Request, services=Depends(get_services), settings=Depends(get_serve_settings)) -> dict:
+@router.get("/config", response_model=Config)
+async def config(request: Request, services: ServicesDep, settings: ServeSettingsDep) -> dict:
     """Ports and URLs: ``viser_url`` is the 3-D scene for the dashboard's iframe (the page
     builds it from its own host name and ``viser_port``, which also works behind Docker)."""
     port = services.viser_port
@@ -33,8 +33,8 @@ async def config(request: Request, services=Depends(get_services), settings=Depe
     }
 
 
-@router.get("/auth", dependencies=[Depends(require_token)])
-async def auth(settings=Depends(get_serve_settings)) -> dict:
+@router.get("/auth", response_model=Auth, dependencies=[TOKEN_REQUIRED])
+async def auth(settings: ServeSettingsDep) -> dict:
     """200 if the request carries the server's token (or the server has none), else 401:
     the dashboard page checks a token with this before it unlocks its controls."""
     return {"ok": True, "token_required": settings.token is not None}

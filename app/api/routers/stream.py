@@ -4,27 +4,28 @@ from __future__ import annotations
 import asyncio
 import time
 
-from fastapi import APIRouter, Depends, Query
+from fastapi import APIRouter, Query
 from fastapi.responses import StreamingResponse
 from starlette.background import BackgroundTask
 
-from ..dependencies import get_services
+from ..dependencies import ServicesDep
+from ..schemas import content
 
 router = APIRouter(prefix="/api", tags=["status"])
 KEEPALIVE_S = 15.0
 
 
 @router.get("/stream", response_class=StreamingResponse,
-            responses={200: {"content": {"text/event-stream": {}}},
+            responses={200: content("text/event-stream"),
                        429: {"description": "too many streams open (ServeSettings.max_streams)"}})
-async def stream(interval: float = Query(0.25, ge=0.02, le=10.0),
-                 limit: int | None = Query(None, ge=1, description="stop after this many events"),
-                 services=Depends(get_services)) -> StreamingResponse:
+async def stream(services: ServicesDep, interval: float = Query(0.25, ge=0.02, le=10.0),
+                 limit: int | None = Query(None, ge=1, description="stop after this many events")) -> StreamingResponse:
     """One ``status`` event whenever a new snapshot is out, at most one every ``interval``
     s, and a comment every 15 s to keep the connection open. A stream sleeps until the
     worker's next snapshot (no polling; a client that leaves is noticed by Starlette).
     Ends when the server stops, and after ``stream_max_s`` (10 min; the browser's
-    EventSource reconnects). At most ``max_streams`` at once: one more is refused (429)."""
+    EventSource reconnects). At most ``max_streams`` at once: one more is refused (429).
+    Each event's ``data`` is the JSON of ``GET /api/status`` (the ``Status`` schema)."""
     worker = services.worker
     bell = services.bell
     slots = services.streams

@@ -1,0 +1,135 @@
+"""The response models of the API: what /docs shows for every JSON answer.
+
+The status (``GET /api/status``, every control, the event stream's ``data``) is built
+once per snapshot (app/snapshot.py); ``Status`` names its fields. Open-ended parts (the
+learner's counters, a metrics record) allow extra keys, so a new counter shows up in
+the answer before it has a line here.
+"""
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..settings import MODES, TrainSettings
+
+RUN_STATES = ("idle", "running", "paused")
+
+
+class Open(BaseModel):
+    """A payload that may carry more keys than the ones named."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+class Shift(Open):
+    step: int = Field(description="primitive step of the shift")
+    updates: int = Field(description="Q-updates at the shift")
+    to_stage: int = Field(description="the LEM stage shifted to")
+
+
+class Learner(Open):
+    steps: int = Field(description="primitive steps of the learner, summed over its fields")
+    updates: int = Field(description="Q-learning updates (state-change steps)")
+    attempts: int = Field(description="attempts ended (goal, out or time-out)")
+    goals: int = Field(description="attempts that ended in a goal")
+    success_recent: float | None = Field(description="goal rate of the recent attempts (null: none yet)")
+    stage: int = Field(description="current LEM stage (1-based)")
+    stages: int = Field(description="LEM stages of the curriculum (0: no curriculum)")
+    converged: bool = Field(description="the last stage's shift condition held")
+    shifts: list[Shift] = Field(description="the LEM shifts so far")
+    delta_q: float | None = Field(description="Delta Q of the last check (Eqn 5; null: none yet)")
+    epsilon: float | None = Field(description="epsilon of the last check (Eqn 8; null: none yet)")
+    sum_max_q: float = Field(description="sum of max_a Q(s, a) over S1+S2+S3 (paper Fig 8)")
+    fields: int = Field(description="fields the learner simulates")
+
+
+class Field0(Open):
+    state: int = Field(description="field 0's state index (0..318)")
+    state_label: str = Field(description="the state as the paper writes it, e.g. (C,N) (C,N,Lo)")
+    action: int = Field(description="the action index (0..8; -1: none yet)")
+    action_label: str | None = Field(description="the action as left and right wheel commands, e.g. FB")
+    q: list[float] = Field(description="Q(s, .) of the state, one per action")
+    robot_xy: list[float] = Field(description="robot position (m)")
+    robot_theta: float = Field(description="robot heading (rad)")
+    ball_xy: list[float] = Field(description="ball position (m)")
+    attempt_primitives: int = Field(description="primitives of the current attempt")
+
+
+class Status(Open):
+    version: int = Field(description="snapshot number (grows with every snapshot)")
+    run_state: Literal[RUN_STATES] = Field(description="idle, running or paused")
+    mode: Literal[MODES] = Field(description="watch or fast")
+    driver: str = Field(description="learner, or the watch-mode policy that drives")
+    tick: int = Field(description="time steps of the driver (33 ms frames)")
+    steps: int = Field(description="primitive steps summed over the driver's fields")
+    updates: int = Field(description="Q-updates of the driver")
+    attempts: int = Field(description="attempts ended")
+    goals: int = Field(description="attempts that ended in a goal")
+    outs: int = Field(description="attempts that ended with the ball or robot out")
+    timeouts: int = Field(description="attempts that timed out")
+    success_recent: float | None = Field(description="goal rate of the recent attempts (null: none yet)")
+    steps_per_s: float = Field(description="primitive steps per second lately")
+    learner: Learner = Field(description="the trainer's counters and curriculum")
+    field0: Field0 = Field(description="field 0: state, action, Q(s, .), poses")
+    settings: TrainSettings = Field(description="the current settings")
+    message: str | None = Field(description="the worker's last note (e.g. a step cut short), if any")
+    time: float = Field(description="wall-clock time of the snapshot (Unix seconds)")
+
+
+class Config(BaseModel):
+    viser_port: int | None = Field(description="port of the viser 3-D scene (null: no scene)")
+    viser_url: str | None = Field(description="URL of the viser scene, for the dashboard's iframe")
+    api_port: int | None = Field(description="port of this API (null: not known, e.g. in tests)")
+    snapshot_hz: float = Field(description="fast mode: snapshots per second")
+    watch_hz: float = Field(description="watch mode: primitives per second")
+    token_required: bool = Field(description="controls, settings and uploads need the server's token")
+    viser_controls: bool = Field(description="the viser panel shows controls")
+
+
+class Auth(BaseModel):
+    ok: bool = Field(description="the request carried the token (or none is needed)")
+    token_required: bool = Field(description="the server has a token")
+
+
+class QTableJSON(BaseModel):
+    version: int = Field(description="version of the Q-table file format")
+    labels: list[str] = Field(description="the 319 state labels, in row order")
+    actions: list[str] = Field(description="the 9 action labels, in column order")
+    q: list[list[float]] = Field(description="Q(s, a): 319 rows of 9")
+
+
+class Uploaded(BaseModel):
+    ok: bool = Field(description="the table was accepted")
+    format: Literal["npz", "csv", "json"] = Field(description="the format read from the file")
+    sum_max_q: float = Field(description="sum over states of max_a Q(s, a) of the uploaded table")
+    status: Status = Field(description="the status after the upload")
+
+
+class MetricRecord(Open):
+    step: int = Field(description="primitive step of the check")
+    updates: int = Field(description="Q-updates at the check")
+    stage: int = Field(description="LEM stage during the check")
+    sum_max_q: float | None = Field(description="sum of max Q over S1+S2+S3 (paper Fig 8)")
+    sum_max_q_stage: float | None = Field(description="sum of max Q over the current stage's set")
+    delta_q: float | None = Field(description="Delta Q on the stage's set (Eqn 5; null: first check)")
+    delta_q_all: float | None = Field(description="Delta Q over S1+S2+S3 (null: first check)")
+    epsilon: float | None = Field(description="epsilon of Eqn 8 (null: first check)")
+    shifted: bool | None = Field(description="LEM shifted to the next stage at this check")
+    attempts: int | None = Field(description="attempts ended by then")
+    success_recent: float | None = Field(description="goal rate of the recent attempts")
+
+
+class Metrics(BaseModel):
+    columns: list[str] = Field(description="the record's columns, in CSV order")
+    count: int = Field(description="records in this answer")
+    total: int = Field(description="records kept in all (before thinning to max_points)")
+    shifts: list[Shift] = Field(description="the LEM shifts so far")
+    stages: int = Field(description="LEM stages of the curriculum")
+    metrics: list[MetricRecord] = Field(description="the records, in step order")
+
+
+def content(media_type: str, binary: bool = False) -> dict:
+    """``responses={200: content(...)}`` of a route that answers with a file or a stream."""
+    schema = {"type": "string", "format": "binary"} if binary else {"type": "string"}
+    return {"content": {media_type: {"schema": schema}}}
