@@ -26,6 +26,7 @@ from core.learning.runner import ActionEnd, action_ends
 from core.learning.training import Trainer
 from core.params import Params
 from core.perception.factory import make_mapper
+from core.sim.robot import robot_model
 from core.sim.starts import sample_anywhere
 from core.sim.world import GOAL, NONE, OUT, World
 from core.spaces.actions import LEFT_COMMAND, RIGHT_COMMAND
@@ -104,8 +105,10 @@ class PolicyPlayer:
         self.controller = None if policy in ("greedy", "uploaded") else load_controller(policy, params)
         if self.controller is not None:
             self.controller.reset(1, np.random.default_rng([settings.seed, 1]))
-        self.world = World(1, params.field)
-        self.mapper = make_mapper(settings.mapper, 1, params, settings.noise, 0, np.random.default_rng(settings.seed + 7919))
+        robot = robot_model(settings.robot, params)  # the real robot's effects, as the learner has them
+        self.world = World(1, params.field, robot, np.random.default_rng([settings.seed, 3]))
+        self.mapper = make_mapper(settings.mapper, 1, params, settings.noise, 0, np.random.default_rng(settings.seed + 7919),
+                                  robot)
         self.runner = self  # the snapshot reads state/action/attempt_primitives/mapper from the driver's runner
         self.seed = settings.seed
         self.starts = draw_start_sequence(START_BATCH, self.seed, params)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from core.learning.config import TrainConfig, config_fields
 from core.learning.lem import CURRICULA
 from core.perception.factory import MAPPERS, NOISES
+from core.sim.robot import ROBOTS
 
 MAX_FIELDS = 4096
 "chosen: the dashboard's limit on fields (the headless trainer allows 65536)."
@@ -53,6 +54,7 @@ EXTRAS = {
     "fields": Extra(limits=dict(ge=1, le=MAX_FIELDS)),
     "mapper": Extra(choices=MAPPERS),
     "noise": Extra(choices=NOISES),
+    "robot": Extra(choices=ROBOTS),
     "delay_frames": Extra(dashboard=False),
     "alpha": Extra(limits=dict(gt=0.0, le=1.0)),
     "gamma": Extra(limits=dict(gt=0.0, lt=1.0)),

@@ -137,6 +137,18 @@ class EvalParams:
 
 
 @dataclass(frozen=True)
+class RobotParams:
+    eccentric_turn: float = 0.2
+    "chosen: std (rad, about 11 deg) of a random turn of the rolling ball's velocity every 33 ms, its off-centre weight (paper 6.2: it 'often moves towards unpredictable directions', the main cause of the real robot's 20-point loss); at this size the real preset costs the learned policy and the two-servo controller 15-25 points (docs/evaluation.md)."
+    wheel_mismatch: float = 0.03
+    "chosen: relative difference of the right and left wheel radii, R_r = R (1 + m/2), R_l = R (1 - m/2) in Eqn 9 (paper 7a names R_r and R_l apart; a hand-built radio-controlled car)."
+    transmitter_persist: float = 0.5
+    "chosen: probability that a garbage frame from the transmitter (paper 6.2) is followed by another; the onset is lowered so the share of garbage frames stays the paper preset's (paper 6.2: 'unless this situation continues two or more time steps')."
+    delay_frames: int = 2
+    "Sensor delay of the real robot in frames (paper 7b-2: 'at least two video frames'); it ran the policy learned without delay."
+
+
+@dataclass(frozen=True)
 class Params:
     field: FieldParams = _dc_field(default_factory=FieldParams)
     camera: CameraParams = _dc_field(default_factory=CameraParams)
@@ -144,6 +156,7 @@ class Params:
     actions: ActionParams = _dc_field(default_factory=ActionParams)
     learning: LearningParams = _dc_field(default_factory=LearningParams)
     evaluation: EvalParams = _dc_field(default_factory=EvalParams)
+    robot: RobotParams = _dc_field(default_factory=RobotParams)
 
 
 DEFAULT = Params()
@@ -154,13 +167,14 @@ def parameter_table(params: Params = DEFAULT) -> list[tuple[str, object, str]]:
     rows = []
     for group in fields(params):
         obj = getattr(params, group.name)
-        docs = _field_docs(type(obj))
+        docs = field_docs(type(obj))
         for f in fields(obj):
             rows.append((f"{group.name}.{f.name}", getattr(obj, f.name), docs.get(f.name, "")))
     return rows
 
 
-def _field_docs(cls) -> dict[str, str]:
+def field_docs(cls) -> dict[str, str]:
+    """The string literal after each field of a dataclass: its docstring (the source column)."""
 
     tree = ast.parse(inspect.getsource(cls))
     body = tree.body[0].body

@@ -7,6 +7,7 @@ import json
 def register(sub) -> None:
     from core.experiments.controllers import CONTROLLERS
     from core.experiments.evaluate import START_KINDS
+    from core.sim.robot import ROBOTS
 
     p = sub.add_parser("evaluate", help="success rate and mean steps of a controller on seeded starts (Table 2)",
                        description=__doc__)
@@ -21,6 +22,8 @@ def register(sub) -> None:
     p.add_argument("--mapper", default="geometric", choices=["geometric", "vision"])
     p.add_argument("--noise", default="none", choices=["none", "paper"])
     p.add_argument("--delay-frames", type=int, default=0, help="sensor delay in 33 ms frames (paper 7b: 2)")
+    p.add_argument("--robot", default="ideal", choices=ROBOTS,
+                   help="the real robot's effects (paper 6.2, 7): ideal, real (all of them) or one alone")
     p.add_argument("--max-primitives", type=int, default=None, help="step cap per attempt (default 1000 = 33 s)")
     p.add_argument("--servo-saturation", choices=["clip", "scale"], default=None,
                    help="servo: clip each wheel (default) or scale both wheels together (core/experiments/controllers.py)")
@@ -52,7 +55,8 @@ def run(args) -> int:
                                                             ("gain_time", args.servo_gain_time)) if v})
     controller = make_controller(args.controller, qtable=args.qtable, servo=servo)
     res = evaluate(controller, episodes=args.episodes, seed=args.seed, starts=args.starts, mapper=args.mapper,
-                   noise=args.noise, delay_frames=args.delay_frames, max_primitives=args.max_primitives)
+                   noise=args.noise, delay_frames=args.delay_frames, max_primitives=args.max_primitives,
+                   robot=args.robot)
     s = res.summary()
     if args.json:
         print(json.dumps(s))

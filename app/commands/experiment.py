@@ -36,7 +36,10 @@ def _load_q(path):
         return None
     from core.files.qtable import load_qtable
 
-    return load_qtable(path)
+    try:
+        return load_qtable(path)
+    except OSError as exc:  # a folder, no permission ...: one line, no traceback
+        raise ValueError(f"cannot read the Q-table {path}: {exc.strerror or exc}") from None
 
 
 def _finish(args, title: str, text: str, result: dict) -> int:
@@ -58,7 +61,7 @@ def run_table2(args) -> int:
     from core.experiments.table2 import by_angle_text, table2
 
     res = table2(_load_q(args.qtable), _episodes(args, 1000), args.seed, args.starts, args.steps, args.out,
-                 None if args.quiet else _progress("learned policy"), workers=args.workers)
+                 None if args.quiet else _progress("learned policy"), workers=args.workers, robot=args.robot)
     text = table_text(res["rows"], ["label"], [("paper_success", "paper success"), ("paper_steps", "paper steps"),
                                                ("success_seen", "success, seen starts")])
     text += ("\n\nsuccess on the uniform seen starts by their approach angle (robot-ball line vs ball-goal line; "
@@ -88,9 +91,9 @@ def run_sim2real(args) -> int:
 
     res = sim2real(_load_q(args.qtable), _episodes(args, 500), args.seed, args.starts, args.steps, args.out,
                    None if args.quiet else _progress("policy (geometric mapper)"), workers=args.workers)
-    text = table_text(res["rows"], ["condition"], [("paper_success", "paper")])
-    return _finish(args, "Simulation to real (paper 6.2): the real robot scored about 60%, about 20 points "
-                         "below simulation", text, res)
+    text = table_text(res["rows"], ["controller", "condition"], [("paper_success", "paper")])
+    return _finish(args, "Simulation to real (paper 6.2, 7): the real robot scored about 60%, about 20 points "
+                         "below simulation; each real-robot effect alone, then all of them", text, res)
 
 
 def run_gamma(args) -> int:
@@ -107,6 +110,32 @@ def run_gamma(args) -> int:
     return _finish(args, "Discount factor (paper Fig 7 b/c): a small discount (gamma near 1) 'takes many steps "
                          "to ensure the success', a large one (small gamma) 'tries to shoot immediately'; "
                          f"trajectories from start #{res['shown_start']}", text, res)
+
+
+def run_table1(args) -> int:
+    from core.experiments.shots import counts_text, table1
+
+    if not args.qtable:
+        raise ValueError("table1 needs --qtable DIR/qtable.npz (a learned policy, e.g. from lemsoccer train)")
+    res = table1(_load_q(args.qtable), _episodes(args, 1000), args.seed, args.mapper, args.noise, out=args.out,
+                 robot=args.robot)
+    print(f"Table 1 (paper 6.2): states mapped along the successful shots of the greedy policy, mapper "
+          f"'{args.mapper}', noise '{args.noise}', 'paper' starts, seed {args.seed}: {res['attempts']} of "
+          f"{res['episodes']} attempts scored, {res['frames']} time steps (33 ms), {res['state_steps']} state steps")
+    print(counts_text(res))
+    if res["frames"]:
+        print(f"errors per time step: {res['errors_per_frame']:.2f}; true state sees ball and goal in "
+              f"{100 * res['both_seen']:.0f}% of the time steps (the paper's shot: 29 of 30)")
+        print()
+        print(res["shot"]["text"])
+    else:
+        print("no successful attempt: nothing counted")
+    for f in res["files"]:
+        print(f"wrote {f}")
+    if args.json:
+        print(json.dumps({"per_frame": res["shares"]["per_frame"], "per_state_step": res["shares"]["per_state_step"],
+                          "frames": res["frames"], "attempts": res["attempts"]}))
+    return 0
 
 
 def _run_figure(args, figure: str) -> int:
@@ -144,6 +173,7 @@ def run_fig9(args) -> int:
 EXPERIMENTS = {
     "fig8": run_fig8,
     "fig9": run_fig9,
+    "table1": run_table1,
     "table2": run_table2,
     "delay": run_delay,
     "sim2real": run_sim2real,
@@ -153,24 +183,36 @@ EXPERIMENTS = {
 
 def register(sub) -> None:
     from core.experiments.evaluate import START_KINDS
+    from core.perception.factory import MAPPERS
+    from core.perception.noise import NOISE_PRESETS
+    from core.sim.robot import ROBOTS
 
     p = sub.add_parser("experiment", help="run one of the paper's experiments (CSV + PNG into --out)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=sorted(EXPERIMENTS), help="which experiment")
-    p.add_argument("--out", default="runs/experiments", help="folder for the CSV and PNG (default runs/experiments)")
+    p.add_argument("--out", default=None, help="folder for the CSV and PNG (default runs/experiments; "
+                                                "table1 writes table1.csv and table1_shot.txt only when given)")
     p.add_argument("--episodes", type=int, default=None,
                    help="evaluation attempts per condition (default 1000; sim2real 500)")
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation starts and of training")
     p.add_argument("--starts", default="paper", choices=START_KINDS, help="evaluation start set (core/experiments/evaluate.py): paper (default: seen, within 30 deg of "
                         "behind the ball), seen, lem or anywhere")
-    p.add_argument("--qtable", help="use this Q-table (trained without delay) instead of training one")
+    p.add_argument("--qtable", help="use this Q-table (trained without delay) instead of training one "
+                                               "(table1: required, the policy whose shots are counted)")
     p.add_argument("--qtable-delayed", help="delay: Q-table trained with the delay, instead of training one")
     p.add_argument("--steps", type=int, default=None,
                    help="training budget per policy in primitive steps (default: TrainConfig's 12,000,000)")
     p.add_argument("--workers", type=int, default=2, help="training processes (default 2, as lemsoccer train)")
+    p.add_argument("--mapper", default="geometric", choices=MAPPERS, help="table1: the robot's state mapper")
+    p.add_argument("--noise", default="none", choices=sorted(NOISE_PRESETS),
+                   help="table1: sensor noise of paper 7b (none, paper, paper+delay)")
     p.add_argument("--delay-frames", type=int, default=2, help="delay: frames of delay (paper 7b: 2)")
+    p.add_argument("--robot", default="ideal", choices=ROBOTS,
+                   help="table2, table1: evaluate on this robot (paper 6.2, 7: ideal, real or one effect alone); "
+                        "sim2real evaluates on all of them")
     p.add_argument("--gammas", default="0.6,0.8,0.95", help="gamma: comma-separated discount factors")
-    p.add_argument("--json", action="store_true", help='last stdout line: JSON {"rows": [...]}')
+    p.add_argument("--json", action="store_true", help='last stdout line: JSON {"rows": [...]} (table1: '
+                                                        '{"per_frame": ..., "per_state_step": ..., "frames", "attempts"})')
     p.add_argument("--quiet", action="store_true", help="no training progress on stderr")
     p.set_defaults(func=run)
 
@@ -178,6 +220,8 @@ def register(sub) -> None:
 def run(args) -> int:
     if args.episodes is not None and args.episodes < 1:
         raise ValueError("--episodes must be at least 1")
+    if args.out is None and args.name != "table1":
+        args.out = "runs/experiments"
     if args.out:
         os.makedirs(args.out, exist_ok=True)
     return EXPERIMENTS[args.name](args)

@@ -57,6 +57,7 @@ from core.learning.runner import action_ends
 from core.params import Params
 from core.perception.factory import make_mapper
 from core.perception.mapper import GeometricMapper
+from core.sim.robot import robot_model
 from core.sim.starts import sample_anywhere, sample_in_states
 from core.sim.world import GOAL, NONE, OUT, World
 from core.spaces import states as S
@@ -184,7 +185,7 @@ def final_loops(result: EvalResult, top: int = 10) -> dict:
 
 def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None, mapper: str = "geometric",
               noise: str = "none", delay_frames: int = 0, seed: int = 0, max_primitives: int | None = None,
-              record=()) -> dict:
+              record=(), robot: str = "ideal") -> dict:
     """Run one attempt from each start, all side by side. Returns per-attempt arrays and
     the trails of the attempts listed in ``record`` (indices into this batch)."""
 
@@ -192,8 +193,9 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
     n = len(theta)
     cap = int(max_primitives or params.actions.max_primitives_per_attempt)
     per_action_cap = params.actions.max_primitives_per_action
-    world = World(n, params.field)
-    m = make_mapper(mapper, n, params, noise or "none", delay_frames, np.random.default_rng([seed, 2]))
+    model = robot_model(robot, params)
+    world = World(n, params.field, model, np.random.default_rng([seed, 3]))
+    m = make_mapper(mapper, n, params, noise or "none", delay_frames, np.random.default_rng([seed, 2]), model)
     for i in range(n):
         world.place(i, robot_xy[i], float(theta[i]), ball_xy[i])
     m.reset(world, np.arange(n))
@@ -268,7 +270,7 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
 
 def evaluate(controller, episodes: int = 1000, seed: int = 0, starts: str = "paper", mapper: str = "geometric",
              noise: str = "none", delay_frames: int = 0, params: Params | None = None,
-             max_primitives: int | None = None, batch: int = 2048, record=()) -> EvalResult:
+             max_primitives: int | None = None, batch: int = 2048, record=(), robot: str = "ideal") -> EvalResult:
     """Evaluate a controller (an object from ``core.experiments.controllers``) on ``episodes`` seeded starts."""
     params = params or Params()
     if episodes < 1:
@@ -276,18 +278,19 @@ def evaluate(controller, episodes: int = 1000, seed: int = 0, starts: str = "pap
     if delay_frames < 0:
         raise ValueError("delay_frames must be non-negative")
     t0 = time.perf_counter()
-    robot, theta, ball = draw_starts(episodes, seed, starts, params)
+    robot_xy, theta, ball = draw_starts(episodes, seed, starts, params)
     parts = []
     trails = {}
     for b0 in range(0, episodes, batch):
         sl = slice(b0, min(episodes, b0 + batch))
         rec = [r - b0 for r in record if sl.start <= r < sl.stop]
-        part = run_batch(controller, robot[sl], theta[sl], ball[sl], params, mapper, noise, delay_frames,
-                         seed + b0, max_primitives, rec)
+        part = run_batch(controller, robot_xy[sl], theta[sl], ball[sl], params, mapper, noise, delay_frames,
+                         seed + b0, max_primitives, rec, robot)
         parts.append(part)
         trails.update({r + b0: t for r, t in part["trails"].items()})
     cat = {k: np.concatenate([p[k] for p in parts])
            for k in ("outcome", "actions", "primitives", "start_state", "tail_state", "tail_action")}
-    settings = {"seed": seed, "starts": starts, "mapper": mapper, "noise": noise, "delay_frames": delay_frames}
+    settings = {"seed": seed, "starts": starts, "mapper": mapper, "noise": noise, "delay_frames": delay_frames,
+                "robot": robot}
     return EvalResult(controller=getattr(controller, "name", str(controller)), seconds=time.perf_counter() - t0,
                       settings=settings, trails=trails, **cat)

@@ -16,6 +16,7 @@ from core.experiments.evaluate import evaluate
 from core.experiments.policy import save_policy, train_policy
 from core.experiments.rows import summary_row, write_csv
 from core.params import Params
+from core.sim.robot import ROBOTS
 
 PAPER_DELAY = {0: 0.75, 2: 0.60}
 PAPER_SIM2REAL = {"simulation": 0.785, "real robot": 0.60}
@@ -84,33 +85,35 @@ def _plot_bars(path, rows, labels, paper_keys: dict, title):
     plt.close(fig)
 
 
+ROBOT_LABELS = {"ideal": "simulation (ideal robot)", "image": "camera image only", "noise": "image noise only (lasting transmitter errors)",
+                "delay": "2 frames of delay only", "eccentric-ball": "eccentric ball only", "wheels": "unequal wheels only",
+                "real": "real robot (all of them)"}
+
+
 def sim2real(q=None, episodes: int = 500, seed: int = 0, starts: str = "paper", steps: int | None = None,
-             out: str | None = None, progress=None, workers: int = 1):
-    """One policy trained with the geometric mapper, evaluated through: the geometric mapper
-    (simulation), the rendered image (vision), and the image with the paper's noise."""
+             out: str | None = None, progress=None, workers: int = 1, controllers=("learned", "servo2")):
+    """One policy trained on the ideal robot (as the paper's was, in simulation), evaluated on
+    the ideal robot, on each real-robot effect alone, and on the real robot with all of them
+    (``core.sim.robot``), beside the servo with two controllers on the same starts."""
     params = Params()
     if q is None:
         q, meta = train_policy(steps, seed, progress, workers)
         save_policy(out, "qtable.npz", q, meta)
-    conditions = [("geometric", "none", "simulation (exact projection)", PAPER_SIM2REAL["simulation"]),
-                  ("vision", "none", "rendered image, no noise", float("nan"))]
-    try:
-        conditions += [("geometric", "paper", "exact projection + paper noise", float("nan")),
-                       ("vision", "paper", "rendered image + paper noise", PAPER_SIM2REAL["real robot"])]
-    except ValueError:
-        pass  # noise not available yet: the noiseless rows only
+    order = ["ideal", *[r for r in ROBOTS if r not in ("ideal", "real")], "real"]
+    paper = {"ideal": PAPER_SIM2REAL["simulation"], "real": PAPER_SIM2REAL["real robot"]}
     rows = []
-    for mapper, noise, label, paper in conditions:
-        c = make_controller("learned", params, qtable=q)
-        s = evaluate(c, episodes=episodes, seed=seed, starts=starts, mapper=mapper, noise=noise,
-                     params=params).summary()
-        rows.append(summary_row(s, mapper=mapper, noise=noise, condition=label, paper_success=paper,
-                                paper_note="real robot, ~100 attempts" if noise == "paper" and mapper == "vision"
-                                else ("Table 2 simulation" if mapper == "geometric" and noise == "none" else "")))
+    for name in controllers:
+        for robot in order:
+            c = make_controller(name, params, qtable=q)
+            s = evaluate(c, episodes=episodes, seed=seed, starts=starts, params=params, robot=robot).summary()
+            rows.append(summary_row(s, controller=name, robot=robot, condition=ROBOT_LABELS[robot],
+                                    paper_success=paper.get(robot, float("nan")) if name == "learned" else float("nan"),
+                                    paper_note={"ideal": "Table 2 simulation", "real": "real robot, ~100 attempts"}.get(
+                                        robot, "") if name == "learned" else ""))
     files = []
     if out:
         write_csv(os.path.join(out, "sim2real.csv"), rows)
-        _plot_bars(os.path.join(out, "sim2real.png"), rows, [f"{r['mapper']}\nnoise {r['noise']}" for r in rows],
-                   {"paper": "paper_success"}, f"Simulation to real (6.2): {episodes} attempts, seed {seed}")
+        _plot_bars(os.path.join(out, "sim2real.png"), rows, [f"{r['controller']}\n{r['robot']}" for r in rows],
+                   {"paper": "paper_success"}, f"Simulation to real (6.2, 7): {episodes} attempts, seed {seed}")
         files = [os.path.join(out, "sim2real.csv"), os.path.join(out, "sim2real.png")]
     return {"rows": rows, "files": files}

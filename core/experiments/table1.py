@@ -24,28 +24,67 @@ _COMP_LABELS = {
 }
 
 
+# Table 1 / paper 6.2: a mapped state is fully correct (all five sub-states right), completely
+# wrong (ball and goal sub-states both wrong: the transmitter's garbage), or partly correct.
+MAPPING_CLASSES = ("correct", "partial", "wrong")
+
+
+def wrong_substates(state, true_state) -> dict[str, np.ndarray]:
+    """For each of the five sub-states of Table 1, whether the mapped state gets it wrong
+    (arrays of states alike). A lost object's position is its lost side (``DL``/``DR``,
+    paper 4.1a): the wrong side is a wrong position; its size (and orientation) is ``D``."""
+    got, want = S.substate_components(state), S.substate_components(true_state)
+    got_sub, want_sub = S.decode(state), S.decode(true_state)
+    wrong = {k: np.asarray(got[k] != want[k]) for k in _COMP_LABELS}
+    for obj, g, w in zip(("ball", "goal"), got_sub, want_sub):
+        wrong[f"{obj}_pos"] = wrong[f"{obj}_pos"] | ((got[f"{obj}_pos"] < 0) & (g != w))
+    return wrong
+
+
+def mapping_class(state, true_state) -> np.ndarray:
+    """Index into ``MAPPING_CLASSES`` of each mapped state against its true state: 0 fully
+    correct, 1 partly correct, 2 completely wrong (ball and goal sub-states both wrong)."""
+    w = wrong_substates(state, true_state)
+    ball = w["ball_pos"] | w["ball_size"]
+    goal = w["goal_pos"] | w["goal_size"] | w["goal_orient"]
+    return np.where(ball & goal, 2, np.where(ball | goal, 1, 0))
+
+
+def count_mappings(states, true_states, step_start=None) -> dict[str, np.ndarray]:
+    """How many mapped states are fully correct, partly correct, completely wrong
+    (``MAPPING_CLASSES`` order): ``per_frame`` over every element (one a 33 ms time step)
+    and, given ``step_start`` (True where a state step, an action, begins), ``per_state_step``
+    over the frames a state step begins in (the state its action was chosen on), and
+    ``errors``, the number of wrong sub-states summed over the frames (Table 1's last column)."""
+    states = np.asarray(states, dtype=np.int64).ravel()
+    true_states = np.asarray(true_states, dtype=np.int64).ravel()
+    cls = mapping_class(states, true_states)
+    out = {"per_frame": np.bincount(cls, minlength=3),
+           "errors": int(sum(v.astype(int) for v in wrong_substates(states, true_states).values()).sum())}
+    if step_start is not None:
+        out["per_state_step"] = np.bincount(cls[np.asarray(step_start, dtype=bool).ravel()], minlength=3)
+    return out
+
+
 def marked_labels(state: int, true_state: int) -> tuple[str, str, int]:
     """Ball and goal labels in Table 1 style with '*' on each sub-state that differs
-    from the true state, and the number of such sub-states. A lost object shows the
-    side it was lost into (``DL``/``DR``, paper 4.1a); the wrong side is a wrong position."""
+    from the true state (``wrong_substates``), and the number of such sub-states. A lost
+    object shows the side it was lost into (``DL``/``DR``, paper 4.1a)."""
     got = S.substate_components(state)
-    want = S.substate_components(true_state)
+    wrong = wrong_substates(state, true_state)
     got_sub = dict(zip(("ball", "goal"), (int(x) for x in S.decode(state))))
-    want_sub = dict(zip(("ball", "goal"), (int(x) for x in S.decode(true_state))))
     lost_left = {"ball": S.BALL_LOST_LEFT, "goal": S.GOAL_LOST_LEFT}
     parts, errors = {}, 0
     for k, names in _COMP_LABELS.items():
         obj = k.split("_")[0]
-        g, w = int(got[k]), int(want[k])
-        wrong = g != w
-        if g < 0:
-            text = "D"
-            if k.endswith("_pos"):
-                text = "DL" if got_sub[obj] == lost_left[obj] else "DR"
-                wrong = wrong or got_sub[obj] != want_sub[obj]
-        else:
+        g = int(got[k])
+        if g >= 0:
             text = names[g]
-        if wrong:
+        elif k.endswith("_pos"):
+            text = "DL" if got_sub[obj] == lost_left[obj] else "DR"
+        else:
+            text = "D"
+        if bool(wrong[k]):
             text += "*"
             errors += 1
         parts[k] = text
@@ -137,15 +176,16 @@ def mapping_rates(noise="paper", mapper: str = "geometric", n_fields: int = 64, 
                   seed: int = 0, delay_frames: int | None = None, params=None) -> dict[str, float]:
     """How often a noisy mapper gets the state right along random-policy rollouts.
 
-    ``n_fields`` fields start from ``core.sim.starts.sample_focused`` poses (so that ball
-    and goal are often in view, as in the paper's shooting runs) and take uniformly
+    ``n_fields`` fields start from ``core.sim.starts.sample_focused`` poses and take uniformly
     random actions through ``core.learning.runner.ActionRunner`` for ``n_primitives`` frames;
     an attempt that ends restarts. Every frame the mapped state is compared with a
-    ``GeometricMapper`` on the same world. Returns the shares of frames mapped
-    ``correct`` (all five sub-states right) and ``completely_wrong`` (ball and goal
+    ``GeometricMapper`` on the same world (``count_mappings``). Returns the shares of frames
+    mapped ``correct`` (all five sub-states right) and ``completely_wrong`` (ball and goal
     sub-states both wrong), the mean number of wrong sub-states (Table 1's error
     count), the same two shares over the frames whose true state sees both ball and
-    goal (``*_both_seen``), and the share of those frames."""
+    goal (``*_both_seen``), and the share of those frames: only a few percent, where in
+    the paper's shot both are in view in 29 of 30 frames. Table 1's own distribution,
+    successful shots of a learned policy, is ``core.experiments.shots.table1``."""
     params = params or Params()
     rng = np.random.default_rng(seed)
     world = World(n_fields, params.field)
@@ -161,8 +201,9 @@ def mapping_rates(noise="paper", mapper: str = "geometric", n_fields: int = 64, 
         truth.map(world, idx)
 
     start(np.arange(n_fields))
-    frames = correct = wrong = errors = 0
-    both = correct_both = wrong_both = 0
+    total = np.zeros(3, dtype=np.int64)
+    total_both = np.zeros(3, dtype=np.int64)
+    errors = 0
     for _ in range(n_primitives):
         idle = np.flatnonzero(runner.action < 0)
         if len(idle):
@@ -170,25 +211,18 @@ def mapping_rates(noise="paper", mapper: str = "geometric", n_fields: int = 64, 
         end = runner.step()
         true_state = truth.map(world)
         got = runner.state
-        cg, ct = S.substate_components(got), S.substate_components(true_state)
-        n_wrong = sum((cg[k] != ct[k]).astype(int) for k in cg)
-        gb, gg = S.decode(got)
-        tb, tg = S.decode(true_state)
-        ok = got == true_state
-        bad = (gb != tb) & (gg != tg)
         seen = S.ball_visible(true_state) & S.goal_visible(true_state)
-        frames += n_fields
-        correct += int(ok.sum())
-        wrong += int(bad.sum())
-        errors += int(n_wrong.sum())
-        both += int(seen.sum())
-        correct_both += int((ok & seen).sum())
-        wrong_both += int((bad & seen).sum())
+        c = count_mappings(got, true_state)
+        total += c["per_frame"]
+        errors += c["errors"]
+        total_both += count_mappings(got[seen], true_state[seen])["per_frame"]
         over = end.idx[end.attempt_over]
         if len(over):
             start(over)
+    frames, both = int(total.sum()), int(total_both.sum())
     return {
-        "frames": frames, "correct": correct / frames, "completely_wrong": wrong / frames,
+        "frames": frames, "correct": float(total[0] / frames), "completely_wrong": float(total[2] / frames),
         "errors_per_frame": errors / frames, "both_seen": both / frames,
-        "correct_both_seen": correct_both / max(both, 1), "completely_wrong_both_seen": wrong_both / max(both, 1),
+        "correct_both_seen": float(total_both[0] / max(both, 1)),
+        "completely_wrong_both_seen": float(total_both[2] / max(both, 1)),
     }

@@ -30,7 +30,7 @@ TABLE2_LABELS = {"servo1": "servo, one controller", "servo2": "servo, two contro
 
 def table2(q=None, episodes: int = 1000, seed: int = 0, starts: str = "paper", steps: int | None = None,
            out: str | None = None, progress=None, workers: int = 1,
-           controllers=("servo1", "servo2", "learned", "fuzzy", "random")):
+           controllers=("servo1", "servo2", "learned", "fuzzy", "random"), robot: str = "ideal"):
     """Every controller evaluated on the same starts; the learned one is trained unless q
     is given. Returns rows (with ``success_seen``), files, the training summary and
     ``by_angle`` (``success_by_approach_angle`` on the seen starts)."""
@@ -43,7 +43,7 @@ def table2(q=None, episodes: int = 1000, seed: int = 0, starts: str = "paper", s
     results = {}
     for name in controllers:
         c = make_controller(name, params, qtable=q if name == "learned" else None)
-        results[name] = evaluate(c, episodes=episodes, seed=seed, starts=starts, params=params)
+        results[name] = evaluate(c, episodes=episodes, seed=seed, starts=starts, params=params, robot=robot)
         s = results[name].summary()
         ps, pst, note = PAPER_TABLE2[name]
         rows.append(summary_row(s, controller=name, label=TABLE2_LABELS[name], paper_success=ps,
@@ -51,7 +51,7 @@ def table2(q=None, episodes: int = 1000, seed: int = 0, starts: str = "paper", s
     # by approach angle, on the uniform seen starts: how the 'paper' start set was calibrated
     seen = results if starts == "seen" else {
         name: evaluate(make_controller(name, params, qtable=q if name == "learned" else None), episodes=episodes,
-                       seed=seed, starts="seen", params=params) for name in controllers}
+                       seed=seed, starts="seen", params=params, robot=robot) for name in controllers}
     for row, name in zip(rows, controllers):
         row["success_seen"] = float(seen[name].summary()["success_rate"])
     by_angle = success_by_approach_angle(seen, draw_starts(episodes, seed, "seen", params), params)

@@ -3,14 +3,12 @@ one-line docstring. The ``lemsoccer train`` flags and the dashboard's settings m
 generated from these fields (``config_fields``), so a parameter is declared once."""
 from __future__ import annotations
 
-import ast
-import inspect
-import textwrap
 from dataclasses import asdict, dataclass, fields
 
 from core.learning.lem import CURRICULA, Curriculum
-from core.params import LearningParams
+from core.params import LearningParams, field_docs
 from core.perception.factory import MAPPERS, NOISES
+from core.sim.robot import ROBOTS
 
 
 @dataclass
@@ -29,6 +27,8 @@ class TrainConfig:
     "Sensor noise preset: none or paper (Section 7b)."
     delay_frames: int = 0
     "Sensor delay in frames (paper 7b: 2)."
+    robot: str = "ideal"
+    "The real robot's effects: ideal (none), real (all: camera image, noise with lasting transmitter errors, 2 frames of delay, eccentric ball, unequal wheels) or one of them alone (paper 6.2, 7)."
     alpha: float = LearningParams.alpha
     "Learning rate of Eqn 3."
     gamma: float = LearningParams.gamma
@@ -53,6 +53,8 @@ class TrainConfig:
             raise ValueError(f"curriculum must be one of {', '.join(CURRICULA)}")
         if self.mapper not in MAPPERS:
             raise ValueError(f"mapper must be one of {', '.join(MAPPERS)}")
+        if self.robot not in ROBOTS:
+            raise ValueError(f"robot must be one of {', '.join(ROBOTS)}")
         if self.noise not in NOISES:
             raise ValueError(f"noise must be one of {', '.join(NOISES)}")
         if not 0.0 < self.alpha <= 1.0:
@@ -108,21 +110,9 @@ class TrainConfig:
             raise ValueError(f"checkpoint config malformed ({exc})") from None
 
 
+FIELD_DOCS = field_docs(TrainConfig)
+
+
 def config_fields() -> list:
     """(name, type, default, docstring) of every TrainConfig field, in order."""
     return [(f.name, f.type, f.default, FIELD_DOCS.get(f.name, "")) for f in fields(TrainConfig)]
-
-
-def _field_docs(cls) -> dict[str, str]:
-    """The string literal after each field of a dataclass: its docstring."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    body = tree.body[0].body
-    docs = {}
-    for node, nxt in zip(body, body[1:]):
-        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(nxt, ast.Expr)
-                and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str)):
-            docs[node.target.id] = nxt.value.value
-    return docs
-
-
-FIELD_DOCS = _field_docs(TrainConfig)

@@ -7,8 +7,9 @@ from gymnasium import spaces
 
 from core.learning.runner import ActionRunner
 from core.params import Params
-from core.perception.factory import is_noisy, make_mapper
+from core.perception.factory import is_noisy, make_mapper, with_robot
 from core.perception.mapper import GeometricMapper
+from core.sim.robot import robot_model
 from core.sim.starts import sample_anywhere
 from core.sim.topview import draw_field
 from core.sim.world import OUTCOME_NAMES, World
@@ -49,7 +50,10 @@ class LemSoccerEnv(gym.Env):
     ## Arguments
     ``mapper``: ``"geometric"`` (exact pinhole projection) or ``"vision"`` (OpenCV
     camera image, HSV segmentation); ``noise``: ``None``/``"none"`` or ``"paper"``
-    (Section 7b); ``delay_frames``: sensor delay in frames; ``params``: a
+    (Section 7b); ``delay_frames``: sensor delay in frames; ``robot``: ``"ideal"``,
+    ``"real"`` (the real robot of paper 6.2 and 7: camera image, noise with lasting
+    transmitter errors, 2 frames of delay, an eccentric ball, unequal wheels) or one of
+    those effects alone (``core.sim.robot.ROBOTS``); ``params``: a
     ``core.params.Params``; ``render_mode``: ``"rgb_array"`` draws the field from above.
 
     ``info`` keys: ``primitive_steps``, ``outcome``, ``state_label``, ``action_label``,
@@ -60,7 +64,7 @@ class LemSoccerEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
     def __init__(self, mapper: str = "geometric", noise: str | None = None, delay_frames: int = 0,
-                 params: Params | None = None, render_mode: str | None = None):
+                 params: Params | None = None, render_mode: str | None = None, robot: str = "ideal"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.params = params or Params()
@@ -68,19 +72,22 @@ class LemSoccerEnv(gym.Env):
         self.mapper_name = mapper
         self.noise = noise
         self.delay_frames = int(delay_frames)
+        self.robot = robot_model(robot, self.params)
         self.observation_space = spaces.Discrete(S.N_STATES)
         self.action_space = spaces.Discrete(N_ACTIONS)
-        self.world = World(1, self.params.field)
+        # the eccentric ball draws from the env's generator once reset() has seeded it
+        self.world = World(1, self.params.field, self.robot, np.random.default_rng(0))
         self._make_mapper()
         self.runner = ActionRunner(self.world, self.mapper, self.params)
         self.truth = GeometricMapper(1, self.params.field, self.params.camera, self.params.states)
 
     def _make_mapper(self, rng=None):
-        self.mapper = make_mapper(self.mapper_name, 1, self.params, self.noise, self.delay_frames, rng)
+        self.mapper = make_mapper(self.mapper_name, 1, self.params, self.noise, self.delay_frames, rng, self.robot)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if is_noisy(self.noise, self.delay_frames):
+        self.world.rng = self.np_random
+        if is_noisy(*with_robot(self.mapper_name, self.noise, self.delay_frames, self.robot)[1:]):
             # the mapper's noise draws from the env's generator: same seed, same run
             self._make_mapper(self.np_random)
             self.runner.mapper = self.mapper

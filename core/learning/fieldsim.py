@@ -14,6 +14,7 @@ import numpy as np
 from core.learning.runner import ActionRunner
 from core.params import Params
 from core.perception.factory import make_mapper
+from core.sim.robot import robot_model
 from core.sim.starts import sample_anywhere, sample_in_states
 from core.sim.world import GOAL, NONE, OUT, World
 from core.spaces.actions import N_ACTIONS
@@ -27,12 +28,13 @@ _ATTEMPT_CODE[[GOAL, OUT, NONE]] = 1, 2, 3
 class FieldSim:
     def __init__(self, n_fields: int, rng: np.random.Generator, params: Params | None = None,
                  mapper: str = "geometric", noise: str = "none", delay_frames: int = 0,
-                 noise_rng: np.random.Generator | None = None):
+                 noise_rng: np.random.Generator | None = None, robot: str = "ideal"):
         self.params = params or Params()
         self.n = n_fields
         self.rng = rng
-        self.world = World(n_fields, self.params.field)
-        self.mapper = make_mapper(mapper, n_fields, self.params, noise, delay_frames, noise_rng)
+        self.robot = robot_model(robot, self.params)  # the real robot's effects (core.sim.robot)
+        self.world = World(n_fields, self.params.field, self.robot, self.rng)
+        self.mapper = make_mapper(mapper, n_fields, self.params, noise, delay_frames, noise_rng, self.robot)
         self.start_mapper = make_mapper("geometric", 1, self.params)
         self.runner = ActionRunner(self.world, self.mapper, self.params)
         self._pool, self._pool_key, self._pool_pos = None, None, 0

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.perception.factory import is_noisy, mapper_class_name
+from core.perception.factory import is_noisy, mapper_class_name, with_robot
+from core.sim.robot import robot_model
 from core.sim.world import World
 from core.spaces import states as S
 from core.spaces.actions import N_ACTIONS
@@ -37,6 +38,8 @@ def sim_state(sim) -> tuple[dict[str, np.ndarray], dict]:
     noise = _noise_model(m)
     if noise is not None:
         arrays["noise_line"], arrays["noise_empty"] = noise._line, noise._empty
+        if noise.params.transmitter_persist:
+            arrays["noise_garbage"] = noise._garbage
     if sim._pool is not None:
         arrays["pool_robot"], arrays["pool_theta"], arrays["pool_ball"] = sim._pool
     arrays = {k: np.array(v, copy=True) for k, v in arrays.items()}
@@ -50,18 +53,22 @@ def sim_state(sim) -> tuple[dict[str, np.ndarray], dict]:
     return arrays, meta
 
 
-def sim_layout(config, n: int) -> dict:
+def sim_layout(config, n: int, params=None) -> dict:
     """What a FieldSim of ``n`` fields built for ``config`` holds (core/learning/fieldsim.py, make_mapper)."""
-    noisy = is_noisy(config.noise, config.delay_frames)
-    mapper = mapper_class_name(config.mapper, config.noise, config.delay_frames)
+    robot = robot_model(config.robot, params)
+    name, noise, delay = with_robot(config.mapper, config.noise, config.delay_frames, robot)
+    noisy = is_noisy(noise, delay)
+    mapper = mapper_class_name(name, noise, delay)
+    persist = bool(noisy and getattr(noise, "transmitter_persist", 0.0))
     return {"n": int(n), "mapper": mapper, "base": mapper == "NoisyMapper", "noise": noisy,
-            "delay_frames": int(config.delay_frames) if noisy else None}
+            "delay_frames": int(delay) if noisy else None, "persist": persist}
 
 
 def layout_of(sim) -> dict:
     noise = _noise_model(sim.mapper)
     return {"n": int(sim.n), "mapper": type(sim.mapper).__name__, "base": getattr(sim.mapper, "base", None) is not None,
-            "noise": noise is not None, "delay_frames": None if noise is None else int(noise.params.delay_frames)}
+            "noise": noise is not None, "delay_frames": None if noise is None else int(noise.params.delay_frames),
+            "persist": bool(noise is not None and noise.params.transmitter_persist)}
 
 
 def _sim_spec(layout: dict) -> dict[str, tuple[np.dtype, tuple]]:
@@ -77,6 +84,8 @@ def _sim_spec(layout: dict) -> dict[str, tuple[np.dtype, tuple]]:
     if layout["noise"]:
         spec["noise_line"] = (np.int64, (layout["delay_frames"] + 1, n))
         spec["noise_empty"] = (np.bool_, (n,))
+    if layout.get("persist"):
+        spec["noise_garbage"] = (np.bool_, (n,))
     return spec
 
 
@@ -130,7 +139,7 @@ def set_sim_state(sim, arrays: dict, meta: dict) -> None:
     its saved pose (no cached contacts), then the runner, mapper, generators and pool.
     ``sim.runner`` and ``sim.mapper`` stay the same objects; ``sim.world`` is new."""
     check_sim_state(layout_of(sim), arrays, meta)
-    world = World(sim.n, sim.params.field)
+    world = World(sim.n, sim.params.field, sim.robot, sim.rng)
     rxy, rth, bxy, bv = arrays["robot_xy"], arrays["robot_theta"], arrays["ball_xy"], arrays["ball_v"]
     for i in range(sim.n):
         world.place(i, rxy[i], float(rth[i]), bxy[i], bv[i])
@@ -150,6 +159,8 @@ def set_sim_state(sim, arrays: dict, meta: dict) -> None:
     if noise is not None:
         noise._line[...] = arrays["noise_line"]
         noise._empty[:] = arrays["noise_empty"]
+        if "noise_garbage" in arrays:
+            noise._garbage[:] = arrays["noise_garbage"]
         noise.rng.bit_generator.state = meta["noise_rng"]
     sim.rng.bit_generator.state = meta["rng"]
     if meta["pool_key"] is None:

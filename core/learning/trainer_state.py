@@ -76,7 +76,10 @@ def check_trainer_state(config, params, arrays: dict, meta: dict, recent_len: in
     if differ:
         raise ValueError("checkpoint config differs from this run's in " + ", ".join(
             f"{k} ({saved[k]!r} vs {mine[k]!r})" for k in differ))
-    if meta.get("params") != params_dict(params):
+    mine_params = params_dict(params)
+    if isinstance(meta.get("params"), dict) and "robot" not in meta["params"]:
+        mine_params.pop("robot")  # made before the real-robot effects existed: they were all off
+    if meta.get("params") != mine_params:
         raise ValueError("checkpoint was made with other physical/learning parameters (Params)")
     n_sims = config.workers
     allowed = {"q", "recent", "curriculum_prev_max"}
@@ -123,7 +126,7 @@ def check_trainer_state(config, params, arrays: dict, meta: dict, recent_len: in
         raise ValueError(f"checkpoint must hold {n_sims} simulation state(s)")
     for j, (n, sm) in enumerate(zip(config.worker_sizes(), sims)):
         try:
-            check_sim_state(sim_layout(config, n), sim_arrays(arrays, j), sm)
+            check_sim_state(sim_layout(config, n, params), sim_arrays(arrays, j), sm)
         except ValueError as exc:
             raise ValueError(f"simulation {j}: {exc}") from None
 

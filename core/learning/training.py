@@ -35,7 +35,7 @@ class Trainer:
         self._pool: WorkerPool | None = None
         # with several workers the fields live in the worker processes (core/learning/parallel.py)
         self.sim = None if c.workers > 1 else FieldSim(c.fields, self.rng, self.params, c.mapper, c.noise,
-                                                       c.delay_frames, noise_rng=np.random.default_rng(c.seed + 7919))
+                                                       c.delay_frames, np.random.default_rng(c.seed + 7919), c.robot)
         self.q = new_qtable()
         self.curriculum = Curriculum(c.curriculum, c.alpha, c.gamma, c.dt, c.stop_after)
         self.primitives = 0

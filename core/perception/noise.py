@@ -53,6 +53,8 @@ class NoiseParams:
     "Probability per frame and object of a phantom region (a lost object seen, or a seen one enlarged)."
     transmitter: float = 0.0
     "Probability per frame that the image is garbage: a state wrong in both ball and goal."
+    transmitter_persist: float = 0.0
+    "Probability that a garbage frame is followed by another (then ``transmitter`` is the onset rate)."
     delay_frames: int = 0
     "Sensor delay in frames (paper 7b-2: 2)."
 
@@ -102,10 +104,13 @@ class NoiseModel:
         k = self.params.delay_frames
         self._line = np.zeros((k + 1, self.n), dtype=np.int64)  # oldest first
         self._empty = np.ones(self.n, dtype=bool)
+        self._garbage = np.zeros(self.n, dtype=bool)  # last frame was garbage (persistent transmitter)
 
     def reset(self, idx) -> None:
         """Fields idx start a new attempt: their delay line refills with the next state."""
-        self._empty[np.atleast_1d(np.asarray(idx))] = True
+        idx = np.atleast_1d(np.asarray(idx))
+        self._empty[idx] = True
+        self._garbage[idx] = False
 
     def perturb(self, feat: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Missed and phantom edges on a copy of the features."""
@@ -148,13 +153,20 @@ class NoiseModel:
                 seen |= appear
         return out
 
-    def transmit(self, states: np.ndarray) -> np.ndarray:
-        """With probability ``transmitter`` a state wrong in both sub-states."""
+    def transmit(self, states: np.ndarray, idx=None) -> np.ndarray:
+        """With probability ``transmitter`` a state wrong in both sub-states; with
+        ``transmitter_persist``, a garbage frame is followed by another with that probability."""
         p, rng = self.params.transmitter, self.rng
         if not p:
             return states
         n = states.shape[0]
-        hit = rng.random(n) < p
+        if self.params.transmitter_persist:
+            sel = np.arange(self.n) if idx is None else np.atleast_1d(np.asarray(idx))
+            u = rng.random(n)
+            hit = np.where(self._garbage[sel], u < self.params.transmitter_persist, u < p)
+            self._garbage[sel] = hit
+        else:
+            hit = rng.random(n) < p
         if not hit.any():
             return states
         ball, goal = S.decode(states)
@@ -181,7 +193,7 @@ class NoiseModel:
         """(states, perturbed features); updates the memories in place."""
         noisy = self.perturb(feat)
         out = classify(noisy, ball_memory, goal_memory, sp)
-        out = self.transmit(out)
+        out = self.transmit(out, idx)
         return self.delay(out, idx), noisy
 
 

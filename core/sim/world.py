@@ -23,6 +23,7 @@ import pymunk
 import pymunk.batch as pb
 
 from core.params import FieldParams
+from core.sim.robot import RobotModel
 
 NONE, GOAL, OUT = 0, 1, 2
 OUTCOME_NAMES = {NONE: None, GOAL: "goal", OUT: "out"}
@@ -34,10 +35,17 @@ _GET_FLAGS = pb.BodyFields.POSITION | pb.BodyFields.ANGLE | pb.BodyFields.VELOCI
 class World:
     """N soccer fields stepped together. All arrays are in field-local coordinates."""
 
-    def __init__(self, n_fields: int = 1, params: FieldParams | None = None):
+    def __init__(self, n_fields: int = 1, params: FieldParams | None = None, robot: RobotModel | None = None,
+                 rng: np.random.Generator | None = None):
+        """``robot``: the real robot's physical effects (core.sim.robot; None: ideal), whose
+        random ball turns draw from ``rng``."""
         if n_fields < 1:
             raise ValueError("n_fields must be at least 1")
         self.p = params or FieldParams()
+        self.robot = robot or RobotModel()
+        if self.robot.eccentric_turn and rng is None:
+            raise ValueError("an eccentric ball needs a random generator (rng)")
+        self.rng = rng
         self.n = int(n_fields)
         p = self.p
         self.space = pymunk.Space()
@@ -164,10 +172,14 @@ class World:
 
     # ---------------------------------------------------------------- stepping
     def wheel_velocities(self, left, right):
-        """Eqn 9 with equal wheel radii: (v, omega) from wheel commands in {-1, 0, 1}."""
+        """Eqn 9: (v, omega) from wheel commands in {-1, 0, 1}; equal wheel radii unless the
+        robot model gives them a mismatch m (R_r = R (1 + m/2), R_l = R (1 - m/2))."""
         u = self.p.wheel_speed
         vl = np.asarray(left, dtype=float) * u
         vr = np.asarray(right, dtype=float) * u
+        m = self.robot.wheel_mismatch
+        if m:
+            vl, vr = vl * (1.0 - m / 2.0), vr * (1.0 + m / 2.0)
         return 0.5 * (vr + vl), (vr - vl) / self.p.wheel_base
 
     def step(self, left, right, active=None) -> np.ndarray:
@@ -210,6 +222,10 @@ class World:
         speed2 = ball_v[0] * ball_v[0]
         speed2 += ball_v[1] * ball_v[1]
         ball_v = np.where(speed2 < p.ball_stop_speed ** 2, 0.0, ball_v)  # a speed times 0.8 each step would decay into subnormal floats, which slow arithmetic
+        if self.robot.eccentric_turn:  # the off-centre ball turns a random angle as it rolls
+            turn = self.rng.normal(0.0, self.robot.eccentric_turn, self.n)
+            c, s = np.cos(turn), np.sin(turn)
+            ball_v = np.stack([c * ball_v[0] - s * ball_v[1], s * ball_v[0] + c * ball_v[1]])
         self.ball_v = ball_v.T
         self.steps += 1
         return self.outcomes()

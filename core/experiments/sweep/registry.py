@@ -194,12 +194,12 @@ def delay_task(seed, steps, fields, episodes, starts, frames, train_delayed, **t
     return {**_flatten(res["rows"], lambda r: f"trained{r['trained_delay']}_eval{r['eval_delay']}"), **out}
 
 
-@experiment("sim2real", "6.2: policy trained on exact projections, evaluated through the rendered image (+ noise)",
+@experiment("sim2real", "6.2, 7: policy trained on the ideal robot, evaluated on each real-robot effect and on the real robot",
             plot="success", **_eval_defaults(episodes=500))
 def sim2real_task(seed, steps, fields, episodes, starts, **train) -> dict:
     q, out = _policy(seed, steps, fields, **train)
     res = sim2real(q=q, episodes=episodes, seed=seed, starts=starts)
-    return {**_flatten(res["rows"], lambda r: f"{r['mapper']}_{r['noise']}"), **out}
+    return {**_flatten(res["rows"], lambda r: f"{r['controller']}_{r['robot']}"), **out}
 
 
 @experiment("gamma", "Fig 7 b/c: a policy trained with discount factor GAMMA, success and steps (sweep gamma)",
