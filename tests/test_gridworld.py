@@ -159,4 +159,4 @@ def test_running_the_lem_schedule_out_keeps_the_search_time():
         assert full["steps"] == plain["steps"] and full["censored"] == plain["censored"]
         assert full["shifts"][:len(plain["shifts"])] == plain["shifts"]
         assert len(full["shifts"]) == gw.depth(5) and len(full["shift_attempts"]) == gw.depth(5)
-        assert full["shift_attempts"] == sorted(full["shift_attempts"]) and full["shift_attempts"][-1] <= full["attempts"]
+        assert full["shift_attempts"] == sorted(full["shift_attempts"]) and full["attempts"] == plain["attempts"]

@@ -202,7 +202,7 @@ def search_time(n: int, method: str, rng: np.random.Generator,
     us: list[float] = []
     ui = 0
     done = False
-    found = None  # the step at which every cell's greedy action first became optimal
+    found = found_attempts = None  # the step (and attempt count) at which every cell's greedy action first became optimal
     while not done and t < max_steps:
         # ---- choose the start state of this attempt
         if method == "fixed":
@@ -248,7 +248,7 @@ def search_time(n: int, method: str, rng: np.random.Generator,
                     ok[s] = good
                     n_bad += -1 if good else 1
                     if n_bad == 0 and found is None:
-                        found = t
+                        found, found_attempts = t, attempts
                         if not (run_schedule and method == "lem" and stage < len(sets)):
                             done = True
                             break
@@ -279,7 +279,7 @@ def search_time(n: int, method: str, rng: np.random.Generator,
         "method": method,
         "steps": max_steps if found is None else found,
         "censored": found is None,
-        "attempts": attempts,
+        "attempts": attempts if found is None else found_attempts,  # until the search ended
         "goals": goals,
         "shifts": shifts,
         "shift_attempts": shift_attempts,
