@@ -38,20 +38,16 @@ class Trainer:
                                                        c.delay_frames, np.random.default_rng(c.seed + 7919), c.robot)
         self.q = new_qtable()
         self.curriculum = Curriculum(c.curriculum, c.alpha, c.gamma, c.dt, c.stop_after)
-        self.primitives = 0
-        self.updates = 0
-        self.attempts = 0
-        self.goals = 0
-        self.outs = 0
-        self.timeouts = 0
+        # the counters (trainer_state.COUNTERS): primitives, updates, attempts, goals, outs, timeouts,
+        # recent_n, next_check (updates at which the next LEM check falls) and next_checkpoint
+        # (primitives at which the next one falls; None: no checkpoints)
+        self.set_counters({k: 0 for k in trainer_state.COUNTERS} | {
+            "next_check": c.dt, "next_checkpoint": 0 if c.checkpoint_every else None})
         self.recent = np.zeros(1000, dtype=np.int8)  # outcomes of the last attempts (1 goal, 2 out, 3 timeout)
-        self.recent_n = 0
         self.metrics: list[dict] = []
-        self.next_check = c.dt  # updates at which the next LEM check falls
         self.restart_pending = False  # a shift happened; the fields restart from the new set next
         self.wall_s = 0.0
         self._run_t0 = None  # perf_counter at the start of the run() in progress
-        self.next_checkpoint = 0 if c.checkpoint_every else None  # primitives at which the next one falls
         self._pending_worker_states = None  # with workers > 1: loaded, sent when the workers start
         self.last_end = None
         if self.sim is not None:
