@@ -354,10 +354,16 @@ def test_files_hold_no_pickle_and_a_versioned_header(run_folder):
         assert zipfile.is_zipfile(path)
 
 
-def test_fresh_run_clears_an_earlier_runs_checkpoints(run_folder, tmp_path):
+def test_fresh_run_never_mixes_with_an_earlier_runs_checkpoints(run_folder, tmp_path):
     run, _, _ = _copy(run_folder, tmp_path)
-    r = subprocess.run(_lemsoccer("--steps", "5000", "--fields", "16", "--workers", "1", "--checkpoint-every",
-                                  "100000", "--out", str(run), "--quiet"), capture_output=True, text=True,
-                       timeout=60)
-    assert r.returncode == 0 and "removed 2 checkpoint(s)" in r.stderr, r.stderr
+    steps = [s for s, _ in ckf.list_checkpoints(str(run / "checkpoints"))]
+    fresh = _lemsoccer("--steps", "5000", "--fields", "16", "--workers", "1", "--checkpoint-every", "100000",
+                       "--out", str(run), "--quiet")
+    r = subprocess.run(fresh, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "already holds a run" in r.stderr, r.stderr  # refused: tests/test_files.py
+    assert [s for s, _ in ckf.list_checkpoints(str(run / "checkpoints"))] == steps
+    r = subprocess.run([*fresh, "--overwrite"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "aside to" in r.stderr, r.stderr
     assert [s for s, _ in ckf.list_checkpoints(str(run / "checkpoints"))] == [0]
+    (aside,) = tmp_path.glob("run.previous-*")
+    assert [s for s, _ in ckf.list_checkpoints(str(aside / "checkpoints"))] == steps  # kept, not deleted

@@ -17,7 +17,7 @@ from core.learning.config import FIELD_DOCS, TrainConfig, config_fields
 from core.learning.lem import CURRICULA
 from core.perception.factory import MAPPERS, NOISES
 
-NOT_CONFIG_FLAGS = {"help", "resume", "out", "progress_every", "json", "quiet"}
+NOT_CONFIG_FLAGS = {"help", "resume", "out", "overwrite", "progress_every", "json", "quiet"}
 FLAG_DEFAULTS = {"workers": 2, "checkpoint_every": 5_000_000}  # train's own, not TrainConfig's
 HEADLESS_ONLY = {name for name, extra in EXTRAS.items() if not extra.dashboard}
 

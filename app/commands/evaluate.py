@@ -12,7 +12,9 @@ def register(sub) -> None:
     p = sub.add_parser("evaluate", help="success rate and mean steps of a controller on seeded starts (Table 2)",
                        description=__doc__)
     p.add_argument("--controller", required=True, choices=CONTROLLERS)
-    p.add_argument("--qtable", help="Q-table .npz for --controller learned (from lemsoccer train)")
+    p.add_argument("--qtable", metavar="PATH",
+                   help="Q-table for --controller learned: a run folder of lemsoccer train (its qtable.npz), or an"
+                        " .npz, .csv or .json table (as the dashboard downloads them)")
     p.add_argument("--episodes", type=int, default=1000, help="attempts (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the start set (and of random choices)")
     p.add_argument("--starts", default="paper", choices=START_KINDS,
@@ -38,9 +40,12 @@ def register(sub) -> None:
 def run(args) -> int:
     from core.experiments.controllers import make_controller
     from core.experiments.evaluate import evaluate
+    from core.files.qtable import load_qtable_any
 
     if args.controller == "learned" and not args.qtable:
-        raise ValueError("--controller learned needs --qtable FILE (make one with lemsoccer train)")
+        raise ValueError("--controller learned needs --qtable PATH (a run folder of lemsoccer train, or an .npz,"
+                         " .csv or .json table)")
+    q = load_qtable_any(args.qtable) if args.controller == "learned" else None  # a refusal: one line, exit 2
     servo = None
     if args.servo_saturation or args.servo_gain_time:
         from dataclasses import replace
@@ -53,7 +58,7 @@ def run(args) -> int:
             raise ValueError("--servo-gain-time must be positive")
         servo = replace(ServoParams(), **{k: v for k, v in (("saturation", args.servo_saturation),
                                                             ("gain_time", args.servo_gain_time)) if v})
-    controller = make_controller(args.controller, qtable=args.qtable, servo=servo)
+    controller = make_controller(args.controller, qtable=q, servo=servo)
     res = evaluate(controller, episodes=args.episodes, seed=args.seed, starts=args.starts, mapper=args.mapper,
                    noise=args.noise, delay_frames=args.delay_frames, max_primitives=args.max_primitives,
                    robot=args.robot)

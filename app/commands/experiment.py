@@ -32,14 +32,13 @@ def _progress(label: str):
 
 
 def _load_q(path):
+    """The table of ``--qtable PATH``: a run folder (its qtable.npz), an .npz, .csv or .json file;
+    the one loader of core/files/qtable.py, whose refusals are one-line ValueErrors naming the file."""
     if not path:
         return None
-    from core.files.qtable import load_qtable
+    from core.files.qtable import load_qtable_any
 
-    try:
-        return load_qtable(path)
-    except OSError as exc:  # a folder, no permission ...: one line, no traceback
-        raise ValueError(f"cannot read the Q-table {path}: {exc.strerror or exc}") from None
+    return load_qtable_any(path)
 
 
 def _finish(args, title: str, text: str, result: dict) -> int:
@@ -116,7 +115,8 @@ def run_table1(args) -> int:
     from core.experiments.shots import counts_text, table1
 
     if not args.qtable:
-        raise ValueError("table1 needs --qtable DIR/qtable.npz (a learned policy, e.g. from lemsoccer train)")
+        raise ValueError("table1 needs --qtable PATH (a learned policy: a run folder of lemsoccer train, or an .npz,"
+                         " .csv or .json table)")
     res = table1(_load_q(args.qtable), _episodes(args, 1000), args.seed, args.mapper, args.noise, out=args.out,
                  robot=args.robot)
     print(f"Table 1 (paper 6.2): states mapped along the successful shots of the greedy policy, mapper "
@@ -197,9 +197,12 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation starts and of training")
     p.add_argument("--starts", default="paper", choices=START_KINDS, help="evaluation start set (core/experiments/evaluate.py): paper (default: seen, within 30 deg of "
                         "behind the ball), seen, lem or anywhere")
-    p.add_argument("--qtable", help="use this Q-table (trained without delay) instead of training one "
-                                               "(table1: required, the policy whose shots are counted)")
-    p.add_argument("--qtable-delayed", help="delay: Q-table trained with the delay, instead of training one")
+    p.add_argument("--qtable", metavar="PATH",
+                   help="use this Q-table (trained without delay) instead of training one: a run folder of "
+                        "lemsoccer train (its qtable.npz), or an .npz, .csv or .json table (table1: required, the "
+                        "policy whose shots are counted)")
+    p.add_argument("--qtable-delayed", metavar="PATH",
+                   help="delay: Q-table trained with the delay (folder, .npz, .csv or .json), instead of training one")
     p.add_argument("--steps", type=int, default=None,
                    help="training budget per policy in primitive steps (default: TrainConfig's 12,000,000)")
     p.add_argument("--workers", type=int, default=2, help="training processes (default 2, as lemsoccer train)")
@@ -222,6 +225,8 @@ def run(args) -> int:
         raise ValueError("--episodes must be at least 1")
     if args.out is None and args.name != "table1":
         args.out = "runs/experiments"
+    for path in (args.qtable, args.qtable_delayed):
+        _load_q(path)  # a bad table is refused (one line, exit 2) before --out is made
     if args.out:
         os.makedirs(args.out, exist_ok=True)
     return EXPERIMENTS[args.name](args)

@@ -6,6 +6,11 @@ continues from the newest whole one and ends with the same Q-table as an
 uninterrupted run. Each checkpoint rebuilds the pymunk world (about 0.3 s for 2048
 fields), so the interval should span many seconds of training: on 2 cores with 2048
 fields, 5,000,000 steps cost about 5% of the wall time, 1,000,000 about 20%.
+
+A run is never overwritten: an ``--out`` that already holds one (qtable.npz, qtable.csv,
+metrics.csv, config.json or checkpoints) is refused with nothing changed, unless
+``--resume`` continues that run or ``--overwrite`` first moves its files aside, into
+OUT.previous-<UTC time>.
 """
 from __future__ import annotations
 
@@ -28,7 +33,12 @@ def register(sub) -> None:
                         " checkpoint; settings come from the checkpoint (a flag that differs is refused, except"
                         " --steps, a new budget)")
     p.add_argument("--out", default=None, help="folder for qtable.npz, qtable.csv, metrics.csv, config.json and"
-                                               " checkpoints/ (default: the --resume DIR, else runs/train)")
+                                               " checkpoints/ (default: the --resume DIR, else runs/train); a"
+                                               " folder that holds a run is refused, unless --overwrite or"
+                                               " --resume it")
+    p.add_argument("--overwrite", action="store_true",
+                   help="train into an --out that holds a run: its files are first moved aside, into"
+                        " OUT.previous-<UTC time> (nothing is deleted)")
     p.add_argument("--progress-every", type=float, default=0.5, help="seconds between progress updates")
     p.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -74,16 +84,73 @@ def checkpoint_folder(run_dir: str) -> str:
     return run_dir if list_checkpoints(run_dir) and not os.path.isdir(sub) else sub
 
 
-def clear_checkpoints(folder: str) -> None:
-    """A new run in a folder: the checkpoints of an earlier run there go (they would mix with this one's)."""
+RUN_FILES = ("qtable.npz", "qtable.csv", "metrics.csv", "config.json", "checkpoints")
+"what a run leaves in its --out folder (checkpoints/ counts when it holds a checkpoint)."
+
+
+def run_held(out: str) -> list[str]:
+    """The files of a run in ``out`` (names as in RUN_FILES, checkpoints/ with a slash); [] for none."""
     from core.files.checkpoints import list_checkpoints
 
-    old = [p for _, p in list_checkpoints(folder)] if os.path.isdir(folder) else []
-    for path in old:
-        os.unlink(path)
-    if old:
-        print(f"lemsoccer train: removed {len(old)} checkpoint(s) of an earlier run from {folder}"
-              " (--resume continues a run)", file=sys.stderr)
+    held = []
+    for name in RUN_FILES:
+        path = os.path.join(out, name)
+        if name == "checkpoints":
+            if os.path.isdir(path) and list_checkpoints(path):
+                held.append(name + "/")
+        elif os.path.lexists(path):
+            held.append(name)
+    return held
+
+
+def same_run(out: str, resume: str | None) -> bool:
+    """Does ``--out`` name the run that ``--resume`` continues (its folder, or the folder of its checkpoints/)?"""
+    if not resume:
+        return False
+    out, resume = os.path.abspath(out), os.path.abspath(resume)
+    return out == resume or os.path.join(out, "checkpoints") == resume
+
+
+def guard_out(out: str, args) -> list[str]:
+    """Refuse (ValueError, nothing changed) an --out that holds another run, unless --overwrite;
+    returns what is to be moved aside (empty if nothing)."""
+    resuming = same_run(out, args.resume)
+    if args.overwrite and resuming:
+        raise ValueError(f"--overwrite would move aside the run in {out} that --resume continues;"
+                         " give another --out for a new run")
+    held = [] if resuming else run_held(out)
+    if held and not args.overwrite:
+        resume = f", --resume {out} continues it" if "checkpoints/" in held else ""
+        raise ValueError(f"{out} already holds a run ({', '.join(held)}); nothing was changed: --overwrite moves"
+                         f" it aside to {aside_name(out, '<UTC time>')} first{resume}, or give another --out")
+    return held
+
+
+def aside_name(out: str, stamp: str) -> str:
+    """OUT.previous-STAMP, beside OUT (absolute when OUT is . or ..)."""
+    norm = os.path.normpath(out)
+    if os.path.basename(norm) in ("", ".", ".."):
+        norm = os.path.abspath(norm)
+    return f"{norm}.previous-{stamp}"
+
+
+def move_aside(out: str, held: list[str]) -> str:
+    """Move the run files ``held`` from ``out`` into a new sibling folder OUT.previous-<UTC time>."""
+    base = aside_name(out, time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()))
+    aside, n = base, 1
+    while os.path.lexists(aside):
+        n += 1
+        aside = f"{base}-{n}"
+    moved = []
+    try:
+        os.makedirs(aside)
+        for name in held:
+            os.replace(os.path.join(out, name.rstrip("/")), os.path.join(aside, name.rstrip("/")))
+            moved.append(name)
+    except OSError as exc:  # one line, no traceback; nothing is deleted either way
+        raise ValueError(f"could not move the earlier run in {out} aside to {aside}: {exc.strerror or exc}"
+                         f" (moved: {', '.join(moved) or 'nothing'}); nothing was trained") from None
+    return aside
 
 
 def progress_bar(total: int, stream=sys.stderr, start: int = 0):
@@ -140,19 +207,20 @@ def run(args) -> int:
     from core.files.checkpoints import CheckpointWriter
     from core.learning.training import Trainer
 
-    resumed_from = None
+    out = args.out or args.resume or "runs/train"
+    held = guard_out(out, args)  # before anything is built or written
     if args.resume:
-        trainer, resumed_from = resume_from_args(args)
+        trainer, _ = resume_from_args(args)
     else:
         trainer = Trainer(config_from_args(args))
-    out = args.out or args.resume or "runs/train"
+    if held:  # --overwrite: the earlier run is kept, beside this one
+        aside = move_aside(out, held)
+        print(f"lemsoccer train: moved the earlier run in {out} ({', '.join(held)}) aside to {aside}",
+              file=sys.stderr)
     config = trainer.config
     writer = None
     if config.checkpoint_every:
-        folder = os.path.join(out, "checkpoints")
-        if resumed_from is None or os.path.abspath(folder) != os.path.abspath(resumed_from):
-            clear_checkpoints(folder)
-        writer = CheckpointWriter(folder)
+        writer = CheckpointWriter(os.path.join(out, "checkpoints"))
     progress = None if args.quiet else progress_bar(config.steps, start=trainer.primitives)
     summary = trainer.run(progress=progress, progress_every=args.progress_every, on_checkpoint=writer)
     write_outputs(trainer, out)

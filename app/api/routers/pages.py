@@ -9,7 +9,20 @@ from fastapi.responses import FileResponse, HTMLResponse
 
 from ..schemas import content
 
-STATIC_DIR = Path(os.environ.get("LEMSOCCER_STATIC_DIR", Path(__file__).resolve().parents[3] / "static"))
+APP_DIR = Path(__file__).resolve().parents[2]
+
+
+def static_dir() -> Path:
+    """The dashboard's files: LEMSOCCER_STATIC_DIR if set; else app/static/ in an installed wheel
+    (pyproject.toml maps the repo's static/ to the package app.static), else the repo's top-level
+    static/ beside app/ (a checkout, or an editable install)."""
+    if os.environ.get("LEMSOCCER_STATIC_DIR"):
+        return Path(os.environ["LEMSOCCER_STATIC_DIR"])
+    installed = APP_DIR / "static"
+    return installed if (installed / "index.html").is_file() else APP_DIR.parent / "static"
+
+
+STATIC_DIR = static_dir()
 
 router = APIRouter(tags=["dashboard"])
 
