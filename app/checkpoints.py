@@ -188,3 +188,140 @@ class ServeCheckpoints:
         self.save_s.append(time.perf_counter() - t0)
         del self.save_s[:-100]  # the recent ones are enough
         return path
+
+
+# ------------------------------------------------------------------ saved runs
+RUNS_FOLDER = "runs"
+RUN_ID = r"^[0-9A-Za-z][0-9A-Za-z_.-]{0,63}$"
+"What a saved run's id looks like (its folder name): no slashes, no leading dot."
+RUN_FILES = {"qtable.npz": "application/octet-stream", "metrics.csv": "text/csv", "settings.json": "application/json"}
+MAX_MEMORY_RUNS = 16
+"chosen: without a run folder (tests, --run-dir unset in-process) this many saved runs are kept in memory."
+
+
+def metrics_csv(rows: list[dict]) -> str:
+    """The learning curve records as CSV, in train's column order (``lemsoccer train`` writes the same)."""
+    import csv
+    import io
+
+    from .commands.train import METRIC_COLUMNS
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=METRIC_COLUMNS, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def run_label(settings: dict) -> str:
+    """A saved run in a few words: what sets one experiment apart from another."""
+    parts = [settings.get("curriculum", "?"), f"seed {settings.get('seed', '?')}"]
+    for key, plain in (("mapper", "geometric"), ("noise", "none"), ("robot", "ideal")):
+        if settings.get(key, plain) != plain:
+            parts.append(f"{key} {settings[key]}")
+    parts.append(f"alpha {settings.get('alpha')} gamma {settings.get('gamma')} dt {settings.get('dt')}")
+    return ", ".join(str(p) for p in parts)
+
+
+class RunArchive:
+    """The runs a new experiment (or a reset, or an upload) replaced, each kept whole:
+    ``<run_dir>/runs/<id>/`` with ``qtable.npz`` (core's Q-table file), ``metrics.csv``
+    (the learning curve) and ``settings.json`` (the settings, counters, LEM shifts and
+    why it was replaced). Every file is written atomically; a run whose folder lacks
+    ``settings.json`` is not listed. Without a run folder the runs are kept in memory
+    (the newest ``MAX_MEMORY_RUNS``). The worker thread saves; the servers list and read."""
+
+    def __init__(self, run_dir: str | None):
+        self.folder = None if run_dir is None else os.path.join(run_dir, RUNS_FOLDER)
+        self._memory: dict[str, dict[str, bytes]] = {}
+
+    @staticmethod
+    def worth_keeping(trainer) -> bool:
+        """Anything learned or counted: a run at step 0 with an all-zero table is not saved."""
+        return trainer.primitives > 0 or bool(np.any(trainer.q))
+
+    def _new_id(self) -> str:
+        base = time.strftime("%Y%m%d-%H%M%S")
+        taken = set(self._memory) | (set(os.listdir(self.folder)) if self.folder and os.path.isdir(self.folder) else set())
+        rid, n = base, 1
+        while rid in taken:
+            n += 1
+            rid = f"{base}-{n}"
+        return rid
+
+    def save(self, trainer, settings: dict, reason: str) -> dict:
+        """Keep ``trainer``'s run (worker thread; the trainer is between steps). Returns its record."""
+        from .snapshot import finite, learner_summary
+
+        rid = self._new_id()
+        lr = learner_summary(trainer)
+        rows = list(trainer.metrics)
+        doc = {"id": rid, "saved": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "reason": reason,
+               "label": run_label(settings), "settings": settings,
+               "steps": lr["steps"], "updates": lr["updates"], "attempts": lr["attempts"], "goals": lr["goals"],
+               "success_recent": lr["success_recent"], "stage": lr["stage"], "stages": lr["stages"],
+               "converged": lr["converged"], "shifts": lr["shifts"], "sum_max_q": finite(lr["sum_max_q"]),
+               "checks": len(rows), "files": list(RUN_FILES)}
+        meta = {"settings": settings, "steps": lr["steps"], "updates": lr["updates"], "stage": lr["stage"], "run": rid}
+        files = {"qtable.npz": None, "metrics.csv": metrics_csv(rows).encode(),
+                 "settings.json": json.dumps(doc, indent=1).encode()}
+        if self.folder is None:
+            from core.files.qtable import qtable_npz_bytes
+
+            files["qtable.npz"] = qtable_npz_bytes(trainer.q, meta)
+            self._memory[rid] = files
+            while len(self._memory) > MAX_MEMORY_RUNS:
+                self._memory.pop(next(iter(self._memory)))
+            return doc
+        folder = os.path.join(self.folder, rid)
+        os.makedirs(folder, exist_ok=True)
+        save_qtable(os.path.join(folder, "qtable.npz"), trainer.q, meta)
+        atomic_write(os.path.join(folder, "metrics.csv"), files["metrics.csv"])
+        atomic_write(os.path.join(folder, "settings.json"), files["settings.json"])  # last: the run is whole now
+        return doc
+
+    def discard(self, rid: str) -> None:
+        """Undo a save whose change was then refused (the run it holds is still the current one)."""
+        if self.folder is None:
+            self._memory.pop(rid, None)
+            return
+        folder = os.path.join(self.folder, rid)
+        for name in RUN_FILES:
+            try:
+                os.unlink(os.path.join(folder, name))
+            except FileNotFoundError:
+                pass
+        try:
+            os.rmdir(folder)
+        except OSError:
+            pass
+
+    def list(self) -> list[dict]:
+        """The saved runs, oldest first (their settings.json)."""
+        if self.folder is None:
+            docs = [json.loads(f["settings.json"]) for f in self._memory.values()]
+        else:
+            docs = []
+            if os.path.isdir(self.folder):
+                for name in sorted(os.listdir(self.folder)):
+                    doc = _read_json(os.path.join(self.folder, name, "settings.json"))
+                    if doc is not None and doc.get("id") == name:
+                        docs.append(doc)
+        return sorted(docs, key=lambda d: (str(d.get("saved", "")), str(d.get("id", ""))))
+
+    def read(self, rid: str, name: str) -> bytes:
+        """One file of a saved run; KeyError if there is no such run or file."""
+        import re
+
+        if name not in RUN_FILES or not re.match(RUN_ID, rid):
+            raise KeyError(name)
+        if self.folder is None:
+            return self._memory[rid][name]
+        path = os.path.join(self.folder, rid, name)
+        if not os.path.exists(os.path.join(self.folder, rid, "settings.json")):
+            raise KeyError(rid)
+        try:
+            with open(path, "rb") as fh:
+                return fh.read()
+        except FileNotFoundError:
+            raise KeyError(name) from None

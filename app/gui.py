@@ -1,7 +1,12 @@
-"""The viser GUI panel: what the robot sees and thinks, the Q-table, the curriculum, and
-controls for everything the worker accepts.
+"""The viser GUI panel. The dashboard page embeds the scene and has its own controls, so
+the panel is kept small and out of the field's way: it floats minimised in the top-left
+corner (a click opens it), and at its top holds only what belongs to the 3-D scene:
 
-Tabs:
+* a one-line status (run state, LEM stage), and **Scene**: show the LEM start sets on
+  the field, show the trail, view from behind the goal line or from above.
+
+Below that, closed, **More (for the scene opened alone)**: the tabs a viser tab alone
+needs, the same views as the page's:
 
 * **Robot**: the camera view (detected ball and goal outlined, mapped state written on
   it), the current state label, Q(s, .) as bars with the action in flight marked;
@@ -10,10 +15,9 @@ Tabs:
 * **Controls**: start/pause/resume/step/reset, the settings form, Q-table download
   and upload (view only, download alone, when the server is exposed: viser has no token);
 
-and below them, always shown, **Curriculum (LEM)**: the stage, Delta Q against epsilon
-(Eqns 5, 8), the learning curve (sum of max Q over S_1 + S_2 + S_3, paper Fig 8) with
-the stage as a step line (it jumps at the shifts), and the success rate over recent
-attempts.
+and **Curriculum (LEM)**: the stage, Delta Q against epsilon (Eqns 5, 8), the learning
+curve (sum of max Q over S_1 + S_2 + S_3, paper Fig 8) with the stage as a step line (it
+jumps at the shifts), and the success rate over recent attempts.
 
 GUI callbacks only queue commands to the worker; a refusal comes back as a
 notification to the client who asked. Nothing here reads the trainer directly.
@@ -56,8 +60,11 @@ def curve_rows(rows: list[dict], limit: int = CURVE_POINTS, shifts=()) -> list[d
     return [rows[i] for i in sorted(keep)]
 
 
+PANEL_WIDTH = 250
+
+
 class DashboardGui:
-    def __init__(self, server: viser.ViserServer, worker, params, controls: bool = True):
+    def __init__(self, server: viser.ViserServer, worker, params, controls: bool = True, scene=None):
         self.server = server
         self.controls = controls
         self.inputs: dict = {}
@@ -66,9 +73,26 @@ class DashboardGui:
         self.heatmap_action: int | None = None
         self._synced_settings: dict | None = None
         self._stages = 3
+        self.scene = scene
         gui = server.gui
-        gui.configure_theme(control_width="large")
+        gui.configure_theme(control_width="medium", show_share_button=False, dark_mode=True)
+        gui.set_panel_label("LEM soccer: scene")
         self.status = gui.add_markdown("starting ...")
+        with gui.add_folder("Scene"):
+            self.show_sets = gui.add_checkbox("LEM start sets on the field", True,
+                                              hint="the current set S_k bright, the others faint (paper 5.2, 6.1)")
+            self.show_trail = gui.add_checkbox("trail (last 3 s)", True)
+            views_row = gui.add_button_group("view", ("behind goal line", "from above"))
+            self.show_sets.on_update(self._on_scene_options)
+            self.show_trail.on_update(self._on_scene_options)
+            views_row.on_click(lambda e: self._set_view(e.client, e.target.value))
+        with gui.add_folder("More (for the scene opened alone)", expand_by_default=False):
+            self._add_more(gui, params, controls)
+        panel = gui.main_panel  # out of the field's way: a small bar in the top-left corner
+        panel.float(x=8, y=8, width=PANEL_WIDTH)
+        panel.minimize()
+
+    def _add_more(self, gui, params, controls: bool) -> None:
         tabs = gui.add_tab_group()
         with tabs.add_tab("Robot", viser.Icon.CAMERA):
             self.state_label = gui.add_text("state", initial_value="", disabled=True)
@@ -102,6 +126,26 @@ class DashboardGui:
                         {"label": "epsilon (Eqn 8)", "stroke": "#2ca02c", "width": 2}),
                 scales={"x": {"time": False, "auto": True}},
                 title="Delta Q vs epsilon", aspect=1.6)
+
+    def _on_scene_options(self, _event) -> None:
+        if self.scene is None:
+            return
+        self.scene.show_sets = bool(self.show_sets.value)
+        self.scene.trail.visible = bool(self.show_trail.value)
+        snap = self.worker.snapshot
+        lr = snap.learner
+        self.scene.update_sets(snap.settings["curriculum"], lr["stage"], lr["stages"], lr["converged"])
+
+    def _set_view(self, client, which: str) -> None:
+        from .scene import CAMERA_LOOK_AT, CAMERA_POSITION
+
+        if client is None:
+            return
+        position, look_at = ((0.0, -0.01, 4.6), (0.0, 0.0, 0.0)) if which == "from above" else (CAMERA_POSITION,
+                                                                                               CAMERA_LOOK_AT)
+        with client.atomic():
+            client.camera.position = position
+            client.camera.look_at = look_at
 
     # ------------------------------------------------------------- controls
     def _add_controls(self, gui) -> None:
@@ -192,10 +236,10 @@ class DashboardGui:
         lr = st["learner"]
         succ = st["success_recent"]
         self.status.content = (
-            f"**{st['run_state']}** · {st['mode']} · {st['driver']}  \n"
-            f"tick {st['tick']:,} · steps {st['steps']:,} · {st['steps_per_s']:,.0f} steps/s  \n"
-            f"stage {lr['stage']}/{max(lr['stages'], 1)} · attempts {st['attempts']:,} · goals {st['goals']:,}"
-            f" · success {'-' if succ is None else f'{100 * succ:.0f}%'}")
+            f"**{st['run_state']}** · {st['mode']} · {st['driver']} · tick {st['tick']:,} · "
+            f"{st['steps_per_s']:,.0f} steps/s  \n"
+            f"LEM stage {lr['stage']}/{max(lr['stages'], 1)} · learner steps {lr['steps']:,} · "
+            f"success {'-' if succ is None else f'{100 * succ:.0f}%'} (last {st.get('recent_n', 0):,} attempts)")
         self.camera.image = camera_view
         self.state_label.value = f"{S.LABELS[snap.state]}   action {ACTION_LABELS[snap.action] if snap.action >= 0 else '-'}"
         self.q_bars.image = views.q_bars(snap.q[snap.state], snap.action)

@@ -1,5 +1,7 @@
 """The long-lived parts of ``lemsoccer serve``, started and stopped together by the
-FastAPI lifespan: the training worker thread and the viser dashboard.
+FastAPI lifespan: the training worker thread, the viser dashboard, the archive of saved
+runs (app/checkpoints.py, ``RunArchive``) and the evaluation that runs beside the learner
+(``EvaluationJob``, a thread of its own while it runs).
 
 ``sys.setswitchinterval``: CPython hands the GIL to a waiting thread after this long
 (5 ms by default). The training thread is CPU-bound and the server threads are
@@ -8,8 +10,10 @@ training anything measurable (benchmarks/bench_serve.py measures both).
 """
 from __future__ import annotations
 
+import math
 import sys
 import threading
+import time
 
 from core.params import Params
 
@@ -25,6 +29,9 @@ class Services:
         self.settings = settings or ServeSettings()
         self.params = params or Params()
         s = self.settings
+        from .checkpoints import RunArchive
+
+        self.runs = RunArchive(s.run_dir)
         checkpoints = None
         if s.run_dir and s.checkpoint_interval_s > 0:
             from .checkpoints import ServeCheckpoints
@@ -35,7 +42,8 @@ class Services:
         self.checkpoints = checkpoints
         self.worker = TrainingWorker(train or TrainSettings(), self.params, snapshot_hz=s.snapshot_hz,
                                      watch_hz=s.watch_hz, step_budget_s=s.step_budget_s, session=session,
-                                     checkpoints=checkpoints)
+                                     checkpoints=checkpoints, runs=self.runs)
+        self.evaluation = EvaluationJob(self.worker, self.params)
         self.streams = StreamSlots(self.settings.max_streams)
         self.bell = SnapshotBell()  # rung with every snapshot: the event streams wait on it
         self.worker.on_snapshot(self.bell.ring)
@@ -61,6 +69,8 @@ class Services:
         self.worker.start_thread()
         if self.settings.autostart and self.worker.run_state == "idle":
             self.worker.submit("start")
+        elif self.worker.run_state == "idle":
+            self.worker.submit("note", waiting_note(self.worker.session))
         for fn in self.on_start:
             fn(self)
 
@@ -71,6 +81,101 @@ class Services:
             self.viser.stop()
             self.viser = None
         self.worker.stop_thread()
+        self.evaluation.join(5.0)
         if self._old_switch is not None:
             sys.setswitchinterval(self._old_switch)
             self._old_switch = None
+
+
+def waiting_note(session) -> str:
+    """What the status says while a serve waits for its first start."""
+    t = session.trainer
+    if t.primitives == 0:
+        return "waiting at step 0: press start (lemsoccer serve --autostart starts at once)"
+    cur = t.curriculum
+    return (f"resumed at step {t.primitives:,} (stage {cur.stage}/{max(cur.m, 1)}, {t.updates:,} updates): "
+            "press start to continue")
+
+
+EVAL_HISTORY = 20
+"chosen: finished evaluations kept for the page's table."
+
+
+def _clean(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+class EvaluationJob:
+    """One evaluation at a time (core.experiments.evaluate.evaluate, Table 2's protocol) in a
+    thread of its own, beside the learner: the current greedy Q-table (a copy, taken when
+    asked) or a baseline controller on ``episodes`` seeded starts. The servers read
+    ``state()``; nothing here touches the live trainer."""
+
+    def __init__(self, worker, params: Params):
+        self.worker = worker
+        self.params = params
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self.status = "idle"  # idle | running | done | failed
+        self.request: dict | None = None
+        self.result: dict | None = None
+        self.error: str | None = None
+        self.started: float | None = None
+        self.finished: float | None = None
+        self.history: list[dict] = []
+
+    def start(self, controller: str, episodes: int, seed: int = 0, starts: str = "paper") -> dict:
+        """Begin an evaluation; ValueError if one is running or the controller cannot be built."""
+        from core.experiments.controllers import make_controller
+
+        snap = self.worker.snapshot
+        settings = snap.settings
+        q = snap.learner_table.copy()
+        ctrl = make_controller(controller, self.params, qtable=q if controller == "learned" else None)
+        request = {"controller": controller, "episodes": int(episodes), "seed": int(seed), "starts": starts,
+                   "mapper": settings["mapper"], "noise": settings["noise"], "robot": settings["robot"],
+                   "at_steps": snap.learner["steps"], "at_updates": snap.learner["updates"],
+                   "stage": snap.learner["stage"], "stages": snap.learner["stages"],
+                   "curriculum": settings["curriculum"]}
+        with self._lock:
+            if self.status == "running":
+                raise ValueError("an evaluation is running already: wait for its result (GET /api/evaluate)")
+            self.status, self.request, self.result, self.error = "running", request, None, None
+            self.started, self.finished = time.time(), None
+            self._thread = threading.Thread(target=self._run, args=(ctrl, request), name="lemsoccer-evaluate",
+                                            daemon=True)
+            self._thread.start()
+        return self.state()
+
+    def _run(self, ctrl, request: dict) -> None:
+        from core.experiments.evaluate import evaluate
+
+        try:
+            res = evaluate(ctrl, episodes=request["episodes"], seed=request["seed"], starts=request["starts"],
+                           mapper=request["mapper"], noise=request["noise"], robot=request["robot"],
+                           params=self.params)
+            summary = {k: _clean(v) for k, v in res.summary().items()}
+            summary.update({k: request[k] for k in ("at_steps", "at_updates", "stage", "stages", "curriculum")})
+            with self._lock:
+                self.result, self.status = summary, "done"
+                self.history = (self.history + [summary])[-EVAL_HISTORY:]
+        except Exception as exc:  # a bug or a missing module: reported, the server goes on
+            with self._lock:
+                self.error, self.status = f"{type(exc).__name__}: {exc}", "failed"
+        finally:
+            self.finished = time.time()
+
+    def state(self) -> dict:
+        with self._lock:
+            elapsed = None if self.started is None else (self.finished or time.time()) - self.started
+            return {"state": self.status, "request": self.request, "result": self.result, "error": self.error,
+                    "seconds": None if elapsed is None else round(elapsed, 2), "history": list(self.history)}
+
+    def join(self, timeout: float | None = None) -> None:
+        t = self._thread
+        if t is not None:
+            t.join(timeout)

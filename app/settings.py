@@ -104,8 +104,8 @@ class ServeSettings(BaseModel):
     "Folder of the run's checkpoints (app/checkpoints.py); None: no checkpoints (``serve`` passes runs/serve)."
     checkpoint_interval_s: float = Field(60.0, ge=0.0, le=86_400.0)
     "A checkpoint this often while something changes, and on the way out (0: never)."
-    autostart: bool = True
-    "Start training as soon as the servers are up."
+    autostart: bool = False
+    "Start training as soon as the servers are up (False: wait for start, saying so in the status)."
     viser: bool = True
     "Run the viser scene (tests of the API alone turn it off)."
     token: str | None = Field(None, min_length=8, pattern=r"^\S+$")

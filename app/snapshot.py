@@ -60,6 +60,14 @@ class Snapshot:
     metrics_n: int = 0
     message: str | None = None
     wall_time: float = field(default_factory=time.time)
+    learner_q: np.ndarray | None = field(default=None, repr=False)  # the learner's table (None: it is ``q``)
+    recent_n: int = 0              # attempts behind success_recent (the driver's window)
+    extra: dict = field(default_factory=dict)  # the worker's own: watch_hz
+
+    @property
+    def learner_table(self) -> np.ndarray:
+        """The learner's Q-table (``q`` is the driver's: an uploaded table in watch mode)."""
+        return self.q if self.learner_q is None else self.learner_q
 
     @cached_property
     def status(self) -> dict:
@@ -70,7 +78,8 @@ class Snapshot:
             "version": self.version, "run_state": self.run_state, "mode": self.settings["mode"],
             "driver": self.driver, "tick": self.tick, "steps": self.steps, "updates": self.updates,
             "attempts": self.attempts, "goals": self.goals, "outs": self.outs, "timeouts": self.timeouts,
-            "success_recent": finite(self.success_recent), "steps_per_s": round(self.steps_per_s, 1),
+            "success_recent": finite(self.success_recent), "recent_n": self.recent_n,
+            "steps_per_s": round(self.steps_per_s, 1),
             "learner": self.learner,
             "field0": {
                 "state": s, "state_label": S.LABELS[s], "action": a,
@@ -79,7 +88,7 @@ class Snapshot:
                 "robot_xy": [round(float(v), 4) for v in self.robot_xy], "robot_theta": round(self.robot_theta, 4),
                 "ball_xy": [round(float(v), 4) for v in self.ball_xy], "attempt_primitives": self.attempt_primitives,
             },
-            "settings": self.settings, "message": self.message, "time": self.wall_time,
+            "settings": self.settings, "message": self.message, "time": self.wall_time, **self.extra,
         }
 
     @cached_property
@@ -102,12 +111,22 @@ def learner_summary(trainer) -> dict:
     return {
         "steps": int(trainer.primitives), "updates": int(trainer.updates), "attempts": int(trainer.attempts),
         "goals": int(trainer.goals), "success_recent": finite(trainer.success_recent()),
+        "recent_n": recent_count(trainer),
         "stage": int(cur.stage), "stages": int(cur.m), "converged": bool(cur.converged),
         "shifts": [dict(x) for x in cur.shifts],
         "delta_q": finite(last.get("delta_q")), "epsilon": finite(last.get("epsilon")),
         "sum_max_q": float(trainer.q.max(axis=1)[ALL_SEEN].sum()),
         "fields": int(trainer.config.fields),
     }
+
+
+def recent_count(driver) -> int:
+    """How many attempts the driver's success_recent is over (its window is the last 1000)."""
+    recent = getattr(driver, "recent", None)
+    if recent is None:
+        return 0
+    n = getattr(driver, "recent_n", None)  # the Trainer: a ring of len(recent), recent_n ever written
+    return min(int(n), len(recent)) if n is not None else len(recent)
 
 
 def field0_features(mapper) -> dict | None:
@@ -122,7 +141,8 @@ def field0_features(mapper) -> dict | None:
     return out
 
 
-def take(session, version: int, run_state: str, steps_per_s: float, message: str | None = None) -> Snapshot:
+def take(session, version: int, run_state: str, steps_per_s: float, message: str | None = None,
+         extra: dict | None = None) -> Snapshot:
     """Copy what the views need out of the session (worker thread only)."""
     d = session.driver
     t = session.trainer
@@ -138,4 +158,6 @@ def take(session, version: int, run_state: str, steps_per_s: float, message: str
         ball_xy=w.ball_xy[0].copy(), state=int(r.state[0]), action=int(r.action[0]),
         attempt_primitives=int(r.attempt_primitives[0]), features=field0_features(r.mapper),
         trail=tuple(session.trail), metrics=t.metrics, metrics_n=len(t.metrics), message=message,
+        learner_q=None if d is t or getattr(d, "q", None) is t.q else t.q.copy(), recent_n=recent_count(d),
+        extra=dict(extra or {}),
     )

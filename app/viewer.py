@@ -43,7 +43,7 @@ class ViserDashboard:
         self.port = actual
         self.host = host
         self.scene = FieldScene(self.server, self.params)
-        self.gui = DashboardGui(self.server, worker, self.params, controls=controls)
+        self.gui = DashboardGui(self.server, worker, self.params, controls=controls, scene=self.scene)
         self._new = threading.Event()
         self._force = threading.Event()
         self._stop = False

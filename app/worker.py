@@ -25,7 +25,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from . import snapshot as snap
-from .session import STEP_UNITS, Session
+from .session import EXPERIMENT, STEP_UNITS, Session
 from .settings import TrainSettings
 
 
@@ -49,11 +49,17 @@ MAX_PENDING_COMMANDS = 32
 class TrainingWorker:
     def __init__(self, settings: TrainSettings | None = None, params=None, snapshot_hz: float = 5.0,
                  watch_hz: float = 30.0, step_budget_s: float | None = 10.0, session: Session | None = None,
-                 checkpoints=None):
+                 checkpoints=None, runs=None):
         """``session``: one to drive (a resumed one) instead of a new one from ``settings``;
-        ``checkpoints``: an app.checkpoints.ServeCheckpoints to save to."""
+        ``checkpoints``: an app.checkpoints.ServeCheckpoints to save to; ``runs``: an
+        app.checkpoints.RunArchive that keeps each run a reset, a new experiment or an
+        upload replaces (None: one in memory)."""
+        from .checkpoints import RunArchive
+
         self.session = session if session is not None else Session(settings or TrainSettings(), params)
         self.checkpoints = checkpoints
+        self.runs = runs if runs is not None else RunArchive(None)
+        self.watch_hz = watch_hz
         self.checkpoint_error: str | None = None
         self.snapshot_period = 1.0 / snapshot_hz
         self.watch_period = 1.0 / watch_hz
@@ -68,7 +74,7 @@ class TrainingWorker:
         self._next_frame = time.perf_counter()
         self._steps_per_s = 0.0
         self._message: str | None = None
-        self.snapshot: snap.Snapshot = snap.take(self.session, 0, self.run_state, 0.0)
+        self.snapshot: snap.Snapshot = snap.take(self.session, 0, self.run_state, 0.0, extra=self._extra())
         self._listeners: list = []  # called with each new snapshot (worker thread; keep them tiny)
 
     # ------------------------------------------------------------ lifecycle
@@ -155,10 +161,11 @@ class TrainingWorker:
                              f"field 0's {unit} has not ended yet")
 
     def _cmd_reset(self) -> None:
+        kept = self._keep_run("reset")
         self.session.reset()
         self.run_state = "idle"
         self._rate_mark = (time.perf_counter(), 0)
-        self._message = "reset"
+        self._message = "reset: a new experiment at step 0" + _kept_note(kept)
 
     def _cmd_replay(self) -> None:
         try:
@@ -171,17 +178,48 @@ class TrainingWorker:
             new = self.session.settings.merged(changes)
         except ValidationError as exc:
             raise Refused(validation_reason(exc)) from None
+        old = self.session.settings
+        new_experiment = [k for k in EXPERIMENT if getattr(old, k) != getattr(new, k)]
+        kept = self._keep_run("changed " + ", ".join(new_experiment)) if new_experiment else None
         try:
             changed = self.session.apply(new)
         except (ValueError, ImportError) as exc:
+            if kept is not None:
+                self.runs.discard(kept["id"])  # the run it holds is still the current one
             raise Refused(str(exc)) from None
         if changed:
             self._rate_mark = (time.perf_counter(), self.session.driver.primitives)
-            self._message = "changed " + ", ".join(changed)
+            self._message = ("changed " + ", ".join(changed) + (": a new experiment at step 0" if new_experiment else "")
+                             + _kept_note(kept))
 
     def _cmd_qtable(self, q: np.ndarray) -> None:
+        kept = self._keep_run("Q-table uploaded")
         self.session.load_qtable(q)
-        self._message = "Q-table uploaded"
+        self._message = "Q-table uploaded: it is the learner's table now" + _kept_note(kept)
+
+    def _cmd_note(self, text: str) -> None:
+        self._message = text
+
+    def _cmd_pace(self, watch_hz: float) -> None:
+        if not 1.0 <= watch_hz <= 240.0:
+            raise Refused("watch_hz must be in [1, 240]")
+        self.watch_hz = float(watch_hz)
+        self.watch_period = 1.0 / self.watch_hz
+        self._message = f"watch mode: {self.watch_hz:g} primitives a second ({self.watch_hz / 30:.2g}x real time)"
+
+    def _keep_run(self, reason: str) -> dict | None:
+        """Save the learner's run before something replaces it (None: nothing to keep). A
+        failure to save refuses the command: nothing is lost and nothing changes."""
+        t = self.session.trainer
+        if not self.runs.worth_keeping(t):
+            return None
+        try:
+            return self.runs.save(t, self.session.settings.model_dump(), reason)
+        except OSError as exc:
+            raise Refused(f"could not save the current run first ({type(exc).__name__}: {exc}); nothing changed") from None
+
+    def _extra(self) -> dict:
+        return {"watch_hz": self.watch_hz}
 
     def _set_running(self) -> None:
         self.run_state = "running"
@@ -255,11 +293,18 @@ class TrainingWorker:
         elif self.run_state != "running":
             self._steps_per_s = 0.0
         self._version += 1
-        s = snap.take(self.session, self._version, self.run_state, self._steps_per_s, self._message)
+        s = snap.take(self.session, self._version, self.run_state, self._steps_per_s, self._message, extra=self._extra())
         self.snapshot = s
         for fn in self._listeners:
             fn(s)
         return s
+
+
+def _kept_note(kept: dict | None) -> str:
+    if kept is None:
+        return ""
+    return (f"; the run before ({kept['steps']:,} steps, stage {kept['stage']}/{max(kept['stages'], 1)}) is saved as "
+            f"{kept['id']} (Saved runs, GET /api/runs)")
 
 
 def validation_reason(exc: ValidationError) -> str:

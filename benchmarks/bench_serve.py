@@ -5,7 +5,7 @@ Alternating rounds of
 
 * headless: ``lemsoccer train --fields F --workers W --steps S --quiet --json`` for each W
   (1: one process, as serve trains; 2: the command's default), steps/s from its summary;
-* serve: ``lemsoccer serve --port 0 --viser-port 0 --fields F`` (fast mode, training at
+* serve: ``lemsoccer serve --autostart --port 0 --viser-port 0 --fields F`` (fast mode, training at
   once) with a dashboard's load on it: one viser websocket client receiving the scene,
   one server-sent-event stream, and a client asking ``--rate`` requests a second in turn
   of /api/status, /api/camera.png, /api/metrics?max_points=400, /api/settings and
@@ -58,7 +58,7 @@ def headless(fields: int, workers: int, steps: int) -> float | None:
 
 def start_serve(fields: int, run_dir: str, env=None):
     """A serve with its checkpoints in ``run_dir`` (a fresh folder: no earlier run resumed)."""
-    proc = subprocess.Popen(lemsoccer("serve", "--port", "0", "--viser-port", "0", "--fields", str(fields),
+    proc = subprocess.Popen(lemsoccer("serve", "--autostart", "--port", "0", "--viser-port", "0", "--fields", str(fields),
                                       "--run-dir", run_dir),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     deadline = time.time() + 60

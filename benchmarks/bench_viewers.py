@@ -1,7 +1,7 @@
 """A class watching: many live viewers on one ``lemsoccer serve`` (loopback only), for a
 minute, against the same server with nobody watching.
 
-One ``lemsoccer serve --host 127.0.0.1 --port 0 --viser-port 0 --fields F`` (a fresh run folder) trains in
+One ``lemsoccer serve --autostart --host 127.0.0.1 --port 0 --viser-port 0 --fields F`` (a fresh run folder) trains in
 fast mode, twice, from a fresh start with the same seed:
 
 * **watched**: after ``--warmup`` s, ``--viewers`` viewers (50) for ``--seconds`` s (60),
@@ -57,7 +57,7 @@ HOST = "127.0.0.1"  # loopback only: this never binds or connects anywhere else
 def start_serve(fields: int, run_dir: str, cpus: set[int] | None = None):
     """A fresh serve (its checkpoints in a folder of its own: never an earlier run's)."""
     pin = None if cpus is None else (lambda: os.sched_setaffinity(0, cpus))
-    proc = subprocess.Popen(lemsoccer("serve", "--host", HOST, "--port", "0", "--viser-port", "0", "--fields",
+    proc = subprocess.Popen(lemsoccer("serve", "--autostart", "--host", HOST, "--port", "0", "--viser-port", "0", "--fields",
                                       str(fields), "--run-dir", run_dir), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, preexec_fn=pin)
     lines: list[str] = []

@@ -1,6 +1,6 @@
 """End to end in a real browser: the real ``lemsoccer serve`` on free ports, the dashboard
 in headless Chromium (Debian's, software WebGL). It shows the 3-D scene (a canvas in
-the viser iframe) and the camera image; pause and step move the tick by exactly one; a
+the viser iframe, its panel minimised out of the field's way) and the camera image; pause and step move the tick by exactly one; a
 setting changes through the form; the Q-table downloads and loads with numpy; a
 screenshot mid-training is taken (into the test's folder, or to the path in
 LEMSOCCER_SCREENSHOT, e.g. docs/dashboard.png to refresh the README's); Ctrl-C stops
@@ -40,7 +40,7 @@ BROWSER_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-backgr
 def serve(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("serve-run")
     proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", "0", "--viser-port", "0",
-                             "--fields", "1024", "--run-dir", str(run_dir)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             "--fields", "1024", "--run-dir", str(run_dir), "--autostart"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
     lines: list[str] = []
     url = None
@@ -84,10 +84,10 @@ def test_dashboard_end_to_end(serve, tmp_path):
         page.goto(url)
         expect(page.locator("#connection")).to_have_text("live", timeout=30_000)
 
-        # the 3-D scene: viser's canvas inside the iframe, and its GUI text
+        # the 3-D scene: viser's canvas inside the iframe, and its panel (minimised to its title bar)
         scene = page.frame_locator("#viser")
         scene.locator("canvas").first.wait_for(state="attached", timeout=60_000)
-        expect(scene.get_by_text("steps/s").first).to_be_visible(timeout=60_000)
+        expect(scene.get_by_text("LEM soccer: scene").first).to_be_visible(timeout=60_000)
         # the camera image has loaded
         page.wait_for_function("document.getElementById('camera').naturalWidth >= 80", timeout=30_000)
 
@@ -153,7 +153,7 @@ def test_dashboard_end_to_end(serve, tmp_path):
         shot.parent.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(shot))
         assert shot.stat().st_size > 10_000  # a picture, not an empty page
-        expect(scene.get_by_text("running").first).to_be_visible(timeout=10_000)
+        expect(scene.get_by_text("LEM soccer: scene").first).to_be_visible(timeout=10_000)
         browser.close()
 
     # Ctrl-C: all three stop, exit code 0

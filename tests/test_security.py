@@ -337,7 +337,7 @@ def test_a_restarted_serve_continues_from_its_last_checkpoint(tmp_path):
     import httpx
 
     run = tmp_path / "run"
-    proc, url, lines = serve_on(run, "--fields", "16", "--checkpoint-every-s", "0.5")
+    proc, url, lines = serve_on(run, "--fields", "16", "--checkpoint-every-s", "0.5", "--autostart")
     wait_steps(url, 20_000)
     assert httpx.put(url + "api/settings", json={"alpha": 0.1, "mode": "watch"}).status_code == 200
     time.sleep(1.0)

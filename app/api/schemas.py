@@ -34,6 +34,7 @@ class Learner(Open):
     attempts: int = Field(description="attempts ended (goal, out or time-out)")
     goals: int = Field(description="attempts that ended in a goal")
     success_recent: float | None = Field(description="goal rate of the recent attempts (null: none yet)")
+    recent_n: int = Field(0, description="attempts success_recent is over (the last ones, at most 1000)")
     stage: int = Field(description="current LEM stage (1-based)")
     stages: int = Field(description="LEM stages of the curriculum (0: no curriculum)")
     converged: bool = Field(description="the last stage's shift condition held")
@@ -69,12 +70,14 @@ class Status(Open):
     outs: int = Field(description="attempts that ended with the ball or robot out")
     timeouts: int = Field(description="attempts that timed out")
     success_recent: float | None = Field(description="goal rate of the recent attempts (null: none yet)")
+    recent_n: int = Field(0, description="attempts success_recent is over (the driver's last ones, at most 1000)")
     steps_per_s: float = Field(description="primitive steps per second lately")
     learner: Learner = Field(description="the trainer's counters and curriculum")
     field0: Field0 = Field(description="field 0: state, action, Q(s, .), poses")
     settings: TrainSettings = Field(description="the current settings")
     message: str | None = Field(description="the worker's last note (e.g. a step cut short), if any")
     time: float = Field(description="wall-clock time of the snapshot (Unix seconds)")
+    watch_hz: float = Field(30.0, description="watch mode: primitives per second now (30: real time)")
 
 
 class Config(BaseModel):
@@ -85,6 +88,12 @@ class Config(BaseModel):
     watch_hz: float = Field(description="watch mode: primitives per second")
     token_required: bool = Field(description="controls, settings and uploads need the server's token")
     viser_controls: bool = Field(description="the viser panel shows controls")
+    experiment_settings: list[str] = Field(description="settings whose change starts a new experiment (fresh "
+                                                       "Q-table; the run before is saved first)")
+    layout_settings: list[str] = Field(description="settings whose change rebuilds the trainer, keeping what it learned")
+    live_settings: list[str] = Field(description="settings applied to the running trainer at once")
+    run_dir: str | None = Field(description="the run folder: checkpoints and saved runs (null: saved runs in memory)")
+    autostart: bool = Field(description="training started when the server came up (else it waits for start)")
 
 
 class Auth(BaseModel):
@@ -133,3 +142,80 @@ def content(media_type: str, binary: bool = False) -> dict:
     """``responses={200: content(...)}`` of a route that answers with a file or a stream."""
     schema = {"type": "string", "format": "binary"} if binary else {"type": "string"}
     return {"content": {media_type: {"schema": schema}}}
+
+
+class RunInfo(Open):
+    id: str = Field(description="the saved run's id (its folder under <run-dir>/runs/)")
+    saved: str = Field(description="when it was saved (ISO 8601)")
+    reason: str = Field(description="what replaced it: a reset, a new experiment (the settings named), an upload")
+    label: str = Field(description="its settings in a few words")
+    settings: TrainSettings = Field(description="its settings")
+    steps: int = Field(description="primitive steps it had trained")
+    updates: int = Field(description="its Q-updates")
+    stage: int = Field(description="its LEM stage when saved")
+    stages: int = Field(description="LEM stages of its curriculum")
+    shifts: list[Shift] = Field(description="its LEM shifts")
+    checks: int = Field(description="records of its learning curve")
+    files: list[str] = Field(description="its files: GET /api/runs/{id}/{file}")
+
+
+class Runs(BaseModel):
+    runs: list[RunInfo] = Field(description="the saved runs, oldest first")
+    folder: str | None = Field(description="where they are (null: in memory only, no run folder)")
+
+
+CONTROLLER_NAMES = ("learned", "servo1", "servo2", "fuzzy", "random")
+START_NAMES = ("paper", "seen", "lem", "anywhere")
+
+
+class EvaluateRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    controller: Literal[CONTROLLER_NAMES] = Field(
+        "learned", description="learned: the learner's current Q-table, greedy; servo1, servo2, fuzzy: the paper's "
+                               "baselines (Sec. 7); random")
+    episodes: int = Field(200, ge=1, le=5000, description="attempts, each from its own start")
+    seed: int = Field(0, ge=0, le=2**32 - 1, description="seed of the start set (the same starts for every controller)")
+    starts: Literal[START_NAMES] = Field("paper", description="the start set (core.experiments.evaluate: paper = ball "
+                                                              "and goal in view, robot within 30 deg of behind the ball)")
+
+
+class EvaluationResult(Open):
+    controller: str = Field(description="the controller evaluated")
+    episodes: int = Field(description="attempts")
+    goals: int = Field(description="attempts that ended in a goal")
+    success_rate: float | None = Field(description="goals / episodes (Table 2's success rate)")
+    ci95: list[float | None] = Field(description="Wilson's 95% interval of the success rate")
+    mean_steps: float | None = Field(description="mean state steps (actions) of the successful attempts (Table 2)")
+    mean_time_steps: float | None = Field(description="mean primitives (33 ms) of the successful attempts")
+    at_steps: int = Field(description="the learner's steps when its table was taken")
+
+
+class EvaluationState(BaseModel):
+    state: Literal["idle", "running", "done", "failed"] = Field(description="the evaluation's state")
+    request: dict | None = Field(description="what is (or was last) evaluated, with the run's mapper, noise, robot")
+    result: EvaluationResult | None = Field(description="the last result (null: none yet, or running)")
+    error: str | None = Field(description="why the last one failed, if it did")
+    seconds: float | None = Field(description="how long it has run (or ran)")
+    history: list[EvaluationResult] = Field(description="the last finished evaluations, oldest first")
+
+
+class Pace(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    watch_hz: float = Field(ge=1.0, le=240.0, description="watch mode: primitives per second (30: real time)")
+
+
+class StageSet(BaseModel):
+    name: str = Field(description="S1, S2 ...")
+    description: str = Field(description="what its states have in common")
+    states: list[int] = Field(description="its state indices")
+
+
+class Spaces(BaseModel):
+    n_states: int = Field(description="319 (paper 4.1a)")
+    ball: list[str] = Field(description="the 11 ball sub-states, rows of the heatmap: state = ball * 29 + goal")
+    goal: list[str] = Field(description="the 29 goal sub-states, columns of the heatmap")
+    labels: list[str] = Field(description="the 319 state labels")
+    actions: list[str] = Field(description="the 9 actions (left wheel, right wheel: F forward, S stop, B back)")
+    curricula: dict[str, list[StageSet]] = Field(description="each curriculum's start sets S_1 .. S_m (paper 5.2, 6.1)")

@@ -1,6 +1,9 @@
 """`lemsoccer serve`: the background trainer, the viser scene and the dashboard/API.
 
-Ports are bound before anything starts, so a port in use is a clear error (exit 2),
+A run waits at its step (0 for a fresh one) until start is pressed, and says so;
+``--autostart`` starts training as soon as the servers are up. The dashboard's URL is
+printed first and last (viser prints its own boxed address in between). Ports are bound
+before anything starts, so a port in use is a clear error (exit 2),
 never a silent move to the next one. The trainer is checkpointed into ``--run-dir``
 (default runs/serve) every ``--checkpoint-every-s`` seconds and on the way out, and a
 serve started on a run folder with checkpoints continues from the newest whole one
@@ -23,7 +26,10 @@ def register(sub) -> None:
     p.add_argument("--fields", type=int, default=None, help="fields side by side in fast mode (default: as lemsoccer train)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--curriculum", choices=["lem-goal-size", "lem-ball-position", "none"], default=None)
-    p.add_argument("--paused", action="store_true", help="do not start training until asked")
+    p.add_argument("--paused", action="store_true",
+                   help="wait for start (the default now: a run waits at its step until start is pressed)")
+    p.add_argument("--autostart", action="store_true",
+                   help="start training as soon as the servers are up (a resumed run continues at once)")
     p.add_argument("--run-dir", default=None,
                    help="folder of the run's checkpoints (default runs/serve, or LEMSOCCER_RUN_DIR); a serve started"
                         " on a folder with checkpoints continues from the newest whole one")
@@ -86,8 +92,9 @@ def open_run(run_dir: str, flags: dict, fresh: bool, params):
     if layout:
         session.apply(saved.merged(layout))
     t = session.trainer
-    print(f"lemsoccer serve: resuming from {found.path} at step {t.primitives:,} (stage {t.curriculum.stage}, "
-          f"{session.settings.mode} mode); --fresh starts a new run", flush=True)
+    print(f"lemsoccer serve: resuming from {found.path} at step {t.primitives:,} (stage {t.curriculum.stage}/"
+          f"{max(t.curriculum.m, 1)}, {t.updates:,} updates, {session.settings.mode} mode); --fresh starts a new run",
+          flush=True)
     return session
 
 
@@ -111,7 +118,8 @@ def run(args) -> int:
                                "curriculum": args.curriculum}.items() if v is not None}
     try:
         settings = ServeSettings.from_env(host=args.host, port=args.port, viser_port=args.viser_port,
-                                          autostart=not args.paused, token=args.token or None,
+                                          autostart=True if args.autostart and not args.paused else None,
+                                          token=args.token or None,
                                           viser_controls=args.viser_controls, run_dir=args.run_dir,
                                           checkpoint_interval_s=args.checkpoint_every_s)
         if settings.run_dir is None:
@@ -139,14 +147,26 @@ def run(args) -> int:
         api_socket.close()
         print(f"lemsoccer serve: error: {exc}", file=sys.stderr)
         return 2
+    if args.paused and settings.autostart:
+        settings = settings.model_copy(update={"autostart": False})
     services = Services(settings, train, params, session=session)
     services.api_port = api_socket.getsockname()[1]
+    host = display_host(settings.host)
+    dashboard = f"http://{host}:{services.api_port}/"
+    print(f"lemsoccer serve: dashboard {dashboard}  (starting; the viser scene prints its own address below)",
+          flush=True)
 
     def announce(s: Services) -> None:
-        host = display_host(settings.host)
-        print(f"lemsoccer serve: dashboard http://{host}:{s.api_port}/  (API docs /docs, "
-              f"viser scene http://{host}:{s.viser_port}/); training {s.worker.session.settings.mode} mode, "
-              f"{'paused' if args.paused else 'running'}. Ctrl-C stops.", flush=True)
+        t = s.worker.session.trainer
+        if settings.autostart:
+            where = "training at once (--autostart)" + (f" from step {t.primitives:,}" if t.primitives else "")
+        elif t.primitives:
+            where = (f"waiting: resumes at step {t.primitives:,} (stage {t.curriculum.stage}/{max(t.curriculum.m, 1)})"
+                     " when start is pressed")
+        else:
+            where = "waiting at step 0: press start on the dashboard (--autostart starts at once)"
+        print(f"lemsoccer serve: viser scene http://{host}:{s.viser_port}/ (embedded in the dashboard), "
+              f"API docs {dashboard}docs; {s.worker.session.settings.mode} mode, {where}. Ctrl-C stops.", flush=True)
         every = settings.checkpoint_interval_s
         print(f"lemsoccer serve: run folder {settings.run_dir}: "
               + (f"a checkpoint every {every:g} s and on the way out" if every else "no checkpoints (0 s)"), flush=True)
@@ -154,6 +174,7 @@ def run(args) -> int:
             print("lemsoccer serve: controls, settings and uploads need the token: open the page as "
                   f"http://{host}:{s.api_port}/?token=<token> (or type it when asked); viser panel "
                   f"{'with' if settings.show_viser_controls else 'without'} controls", flush=True)
+        print(f"lemsoccer serve: dashboard {dashboard}  <- open this", flush=True)
 
     services.on_start.append(announce)
     # keep-alive 20 s (uvicorn: 5): a page polls every few seconds, and a connection closed just as a

@@ -1,5 +1,6 @@
-"""Run control: start, pause, resume, step (one primitive, action or attempt), reset (all need
-the token, if the server has one). Each answers with the status after the command."""
+"""Run control: start, pause, resume, step (one primitive, action or attempt), reset, the
+watch-mode pace (all need the token, if the server has one). Each answers with the status
+after the command."""
 from __future__ import annotations
 
 from typing import Literal
@@ -7,7 +8,7 @@ from typing import Literal
 from fastapi import APIRouter
 
 from ..dependencies import TOKEN_REQUIRED, WorkerDep, run_command
-from ..schemas import Status
+from ..schemas import Pace, Status
 
 router = APIRouter(prefix="/api/control", tags=["control"], dependencies=[TOKEN_REQUIRED])
 
@@ -39,7 +40,8 @@ async def step(worker: WorkerDep, unit: Literal["primitive", "action", "attempt"
 
 @router.post("/reset", response_model=Status)
 async def reset(worker: WorkerDep) -> dict:
-    """A new experiment from the current settings: fresh Q-table, stage 1, idle."""
+    """A new experiment from the current settings: fresh Q-table, stage 1, idle. The run
+    before is saved first (``GET /api/runs``)."""
     return (await run_command(worker, "reset")).status
 
 
@@ -47,3 +49,10 @@ async def reset(worker: WorkerDep) -> dict:
 async def replay(worker: WorkerDep) -> dict:
     """Watch mode with a fixed policy: put robot and ball back at this attempt's start."""
     return (await run_command(worker, "replay")).status
+
+
+@router.put("/pace", response_model=Status)
+async def pace(body: Pace, worker: WorkerDep) -> dict:
+    """Watch mode's speed: ``watch_hz`` primitives a second (30: the paper's real time, one
+    per 33 ms; more to see more attempts, fewer to follow each step). Fast mode ignores it."""
+    return (await run_command(worker, "pace", body.watch_hz)).status

@@ -1,14 +1,13 @@
 """The learning curve records (one every dt updates): JSON or CSV."""
 from __future__ import annotations
 
-import csv
-import io
 from typing import Literal
 
 from fastapi import APIRouter, Query, Response
 from fastapi.responses import JSONResponse
 
 from ...commands.train import METRIC_COLUMNS
+from ...checkpoints import metrics_csv
 from ...gui import curve_rows
 from ...snapshot import finite
 from ..dependencies import WorkerDep
@@ -31,11 +30,7 @@ def metrics(worker: WorkerDep, format: Literal["json", "csv"] = "json",
     if max_points is not None:
         rows = curve_rows(rows, max_points, snap.learner["shifts"])
     if format == "csv":
-        buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=METRIC_COLUMNS, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-        return Response(buf.getvalue(), media_type="text/csv",
+        return Response(metrics_csv(rows), media_type="text/csv",
                         headers={"Content-Disposition": 'attachment; filename="metrics.csv"'})
     clean = [{k: (finite(r[k]) if isinstance(r.get(k), float) else r.get(k)) for k in METRIC_COLUMNS} for r in rows]
     return JSONResponse({"columns": METRIC_COLUMNS, "count": len(clean), "total": snap.metrics_n,

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request, Response
 
+from ...session import EXPERIMENT, LAYOUT, LIVE
 from ..dependencies import TOKEN_REQUIRED, ServeSettingsDep, ServicesDep, WorkerDep
 from ..schemas import Auth, Config, Status
 
@@ -27,9 +28,14 @@ async def config(request: Request, services: ServicesDep, settings: ServeSetting
         "viser_url": None if port is None else f"http://{host}:{port}/",
         "api_port": services.api_port,
         "snapshot_hz": settings.snapshot_hz,
-        "watch_hz": settings.watch_hz,
+        "watch_hz": services.worker.watch_hz,
         "token_required": settings.token is not None,
         "viser_controls": settings.show_viser_controls,
+        "experiment_settings": list(EXPERIMENT),
+        "layout_settings": list(LAYOUT),
+        "live_settings": list(LIVE),
+        "run_dir": settings.run_dir,
+        "autostart": settings.autostart,
     }
 
 
