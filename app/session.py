@@ -22,7 +22,7 @@ from collections import deque
 import numpy as np
 
 from core.learning.config import TrainConfig
-from core.learning.runner import ActionEnd, action_ends
+from core.learning.runner import ActionEnd, action_cap, action_ends
 from core.learning.training import Trainer
 from core.params import Params
 from core.perception.factory import make_mapper
@@ -109,6 +109,7 @@ class PolicyPlayer:
         self.world = World(1, params.field, robot, np.random.default_rng([settings.seed, 3]))
         self.mapper = make_mapper(settings.mapper, 1, params, settings.noise, 0, np.random.default_rng(settings.seed + 7919),
                                   robot)
+        self.action_cap = action_cap(settings.actions, params)  # the trainer's action mode, per run
         self.runner = self  # the snapshot reads state/action/attempt_primitives/mapper from the driver's runner
         self.seed = settings.seed
         self.starts = draw_start_sequence(START_BATCH, self.seed, params)
@@ -170,7 +171,7 @@ class PolicyPlayer:
         cap = self.params.actions
         ended, timed_out = action_ends(int(self.state[0]), self.step_state, outcome, self.step_prims,
                                        int(self.attempt_primitives[0]), cap.max_primitives_per_attempt,
-                                       cap.max_primitives_per_action)
+                                       self.action_cap)
         over = outcome != NONE or timed_out
         k = 1 if ended else 0  # ActionEnd lists the fields whose action ended: field 0 or none
         end = ActionEnd(idx=np.zeros(k, np.int64), state=np.full(k, self.step_state), action=self.action[:k].copy(),

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 from core.learning.config import TrainConfig, config_fields
 from core.learning.lem import CURRICULA
+from core.learning.runner import ACTION_MODES
 from core.perception.factory import MAPPERS, NOISES
 from core.sim.robot import ROBOTS
 
@@ -65,6 +66,7 @@ EXTRAS = {
     "chunk": Extra(dashboard=False),
     "metrics_cap": Extra(dashboard=False),
     "checkpoint_every": Extra(dashboard=False, flag_default=5_000_000, flag_note="into OUT/checkpoints/"),
+    "actions": Extra(choices=ACTION_MODES),
 }
 "Per TrainConfig field; a field not named here is a plain flag and a dashboard setting."
 

@@ -7,6 +7,7 @@ import json
 def register(sub) -> None:
     from core.experiments.controllers import CONTROLLERS
     from core.experiments.evaluate import START_KINDS
+    from core.learning.runner import ACTION_MODES
     from core.sim.robot import ROBOTS
 
     p = sub.add_parser("evaluate", help="success rate and mean steps of a controller on seeded starts (Table 2)",
@@ -26,6 +27,9 @@ def register(sub) -> None:
     p.add_argument("--delay-frames", type=int, default=0, help="sensor delay in 33 ms frames (paper 7b: 2)")
     p.add_argument("--robot", default="ideal", choices=ROBOTS,
                    help="the real robot's effects (paper 6.2, 7): ideal, real (all of them) or one alone")
+    p.add_argument("--actions", default="state-change", choices=ACTION_MODES,
+                   help="what one action (state step) is: state-change (default, paper 4.2: the primitive repeats "
+                        "until the state changes) or primitive (one 33 ms primitive, for a policy trained so)")
     p.add_argument("--max-primitives", type=int, default=None, help="step cap per attempt (default 1000 = 33 s)")
     p.add_argument("--servo-saturation", choices=["clip", "scale"], default=None,
                    help="servo: clip each wheel (default) or scale both wheels together (core/experiments/controllers.py)")
@@ -61,7 +65,7 @@ def run(args) -> int:
     controller = make_controller(args.controller, qtable=q, servo=servo)
     res = evaluate(controller, episodes=args.episodes, seed=args.seed, starts=args.starts, mapper=args.mapper,
                    noise=args.noise, delay_frames=args.delay_frames, max_primitives=args.max_primitives,
-                   robot=args.robot)
+                   robot=args.robot, actions=args.actions)
     s = res.summary()
     if args.json:
         print(json.dumps(s))

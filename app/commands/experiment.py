@@ -170,6 +170,40 @@ def run_fig9(args) -> int:
     return _run_figure(args, "fig9")
 
 
+def run_deviation(args) -> int:
+    from core.experiments.deviation import RUNS, comparison_text, deviation, rows_text
+
+    last = {}
+
+    def progress(name, trainer):
+        if not args.quiet and trainer.primitives - last.get(name, 0) >= 1_000_000:
+            last[name] = trainer.primitives
+            sys.stderr.write(f"\r  deviation {name}: {trainer.primitives:>12,} / {trainer.config.steps:,} steps, "
+                             f"stage {trainer.curriculum.stage}  ")
+            sys.stderr.flush()
+
+    res = deviation(_episodes(args, 1000), args.seed, args.starts, args.steps, out=args.out, progress=progress,
+                    workers=args.workers)
+    if not args.quiet:
+        sys.stderr.write("\n")
+    print(f"State-action deviation (paper 4.2, Fig 3), starts '{args.starts}', seed {args.seed}: k = {res['k']:.3f} "
+          f"primitives per state-change action (training), gamma_p = 0.8^(1/k) = {res['gamma_p']:.4f}; "
+          "actions and time steps (33 ms) to the goal; s'==s: share of actions leaving the state unchanged, "
+          "over training's updates and over the evaluation's actions")
+    print(rows_text(res["rows"]))
+    print()
+    print(comparison_text(res))
+    for f in res["files"]:
+        print(f"wrote {f}")
+    if args.json:
+        def plain(v):  # NaN (no goal: no mean steps) as null, so the line is strict JSON
+            return None if isinstance(v, float) and v != v else v
+
+        print(json.dumps({n: {k: plain(res["summaries"][n][k]) for k in ("success_rate", "ci95", "mean_steps")}
+                          for n in RUNS}, default=float))
+    return 0
+
+
 EXPERIMENTS = {
     "fig8": run_fig8,
     "fig9": run_fig9,
@@ -178,6 +212,7 @@ EXPERIMENTS = {
     "delay": run_delay,
     "sim2real": run_sim2real,
     "gamma": run_gamma,
+    "deviation": run_deviation,
 }
 
 

@@ -35,7 +35,9 @@ field (out), or after ``max_primitives`` primitives of 33 ms (timeout; 1000 = 33
 Counting, the same for every controller. A *state step* (an action) begins with the
 attempt and again whenever the previous one ended; it ends when the mapped state
 differs from the state it began in, on a goal/out/timeout, or after
-``max_primitives_per_action`` primitives: the rule of ``ActionRunner`` (paper 4.2).
+``max_primitives_per_action`` primitives: the rule of ``ActionRunner`` (paper 4.2);
+``actions="primitive"`` makes every state step one primitive (the cap of 1 primitive,
+``core.learning.runner.action_cap``), as a policy learned per primitive acts.
 Action controllers choose their action when a state step begins and hold it;
 servo controllers recompute wheel commands every primitive, and their state steps
 are counted by the same rule. Mean steps are over successful attempts, as actions
@@ -53,7 +55,7 @@ import numpy as np
 
 from core.experiments.controllers import action_of_wheels
 from core.learning.lem import ALL_SEEN
-from core.learning.runner import action_ends
+from core.learning.runner import action_cap, action_ends
 from core.params import Params
 from core.perception.factory import make_mapper
 from core.perception.mapper import GeometricMapper
@@ -145,6 +147,12 @@ class EvalResult:
     trails: dict = field(default_factory=dict)  # episode -> {"robot": (T,2), "ball": (T,2), "theta": (T,)}
     tail_state: np.ndarray | None = None   # (episodes, TAIL): states the last state steps began in, oldest first
     tail_action: np.ndarray | None = None  # their actions (a servo's: its first primitive, rounded); -1 unused
+    self_loops: np.ndarray | None = None   # per attempt: state steps that ended in the state they began in
+
+    def self_loop_share(self) -> float:
+        """Share of all state steps (every attempt) that ended in the state they began in (s' == s)."""
+        n = int(self.actions.sum())
+        return float(self.self_loops.sum()) / n if n and self.self_loops is not None else float("nan")
 
     @property
     def episodes(self) -> int:
@@ -185,14 +193,14 @@ def final_loops(result: EvalResult, top: int = 10) -> dict:
 
 def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None, mapper: str = "geometric",
               noise: str = "none", delay_frames: int = 0, seed: int = 0, max_primitives: int | None = None,
-              record=(), robot: str = "ideal") -> dict:
+              record=(), robot: str = "ideal", actions: str = "state-change") -> dict:
     """Run one attempt from each start, all side by side. Returns per-attempt arrays and
     the trails of the attempts listed in ``record`` (indices into this batch)."""
 
     params = params or Params()
     n = len(theta)
     cap = int(max_primitives or params.actions.max_primitives_per_attempt)
-    per_action_cap = params.actions.max_primitives_per_action
+    per_action_cap = action_cap(actions, params)
     model = robot_model(robot, params)
     world = World(n, params.field, model, np.random.default_rng([seed, 3]))
     m = make_mapper(mapper, n, params, noise or "none", delay_frames, np.random.default_rng([seed, 2]), model)
@@ -209,6 +217,7 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
     step_prims = np.zeros(n, dtype=np.int64)
     actions = np.zeros(n, dtype=np.int64)
     prims = np.zeros(n, dtype=np.int64)
+    loops = np.zeros(n, dtype=np.int64)
     outcome = np.zeros(n, dtype=np.int8)
     left = np.zeros(n)
     right = np.zeros(n)
@@ -251,6 +260,7 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
         timed_out &= active
         over = active & ((out != NONE) | timed_out)
         new_step |= active & ended
+        loops += active & ended & (state == step_state)
         outcome[over] = np.where(timed_out[over], TIMEOUT, out[over])
         active &= ~over
         for r in record:
@@ -264,19 +274,22 @@ def run_batch(controller, robot_xy, theta, ball_xy, params: Params | None = None
     order = (actions[:, None] + np.arange(TAIL)[None, :]) % TAIL  # oldest first
     return {"outcome": outcome, "actions": actions, "primitives": prims, "start_state": start_state,
             "tail_state": np.take_along_axis(tail_state, order, 1),
-            "tail_action": np.take_along_axis(tail_action, order, 1),
+            "tail_action": np.take_along_axis(tail_action, order, 1), "self_loops": loops,
             "trails": {r: {k: np.asarray(v) for k, v in t.items()} for r, t in trails.items()}}
 
 
 def evaluate(controller, episodes: int = 1000, seed: int = 0, starts: str = "paper", mapper: str = "geometric",
              noise: str = "none", delay_frames: int = 0, params: Params | None = None,
-             max_primitives: int | None = None, batch: int = 2048, record=(), robot: str = "ideal") -> EvalResult:
-    """Evaluate a controller (an object from ``core.experiments.controllers``) on ``episodes`` seeded starts."""
+             max_primitives: int | None = None, batch: int = 2048, record=(), robot: str = "ideal",
+             actions: str = "state-change") -> EvalResult:
+    """Evaluate a controller (an object from ``core.experiments.controllers``) on ``episodes`` seeded starts;
+    ``actions``: what one state step is (``core.learning.runner.ACTION_MODES``)."""
     params = params or Params()
     if episodes < 1:
         raise ValueError("episodes must be at least 1")
     if delay_frames < 0:
         raise ValueError("delay_frames must be non-negative")
+    action_cap(actions, params)  # refuses an unknown mode
     t0 = time.perf_counter()
     robot_xy, theta, ball = draw_starts(episodes, seed, starts, params)
     parts = []
@@ -285,12 +298,12 @@ def evaluate(controller, episodes: int = 1000, seed: int = 0, starts: str = "pap
         sl = slice(b0, min(episodes, b0 + batch))
         rec = [r - b0 for r in record if sl.start <= r < sl.stop]
         part = run_batch(controller, robot_xy[sl], theta[sl], ball[sl], params, mapper, noise, delay_frames,
-                         seed + b0, max_primitives, rec, robot)
+                         seed + b0, max_primitives, rec, robot, actions)
         parts.append(part)
         trails.update({r + b0: t for r, t in part["trails"].items()})
     cat = {k: np.concatenate([p[k] for p in parts])
-           for k in ("outcome", "actions", "primitives", "start_state", "tail_state", "tail_action")}
+           for k in ("outcome", "actions", "primitives", "start_state", "tail_state", "tail_action", "self_loops")}
     settings = {"seed": seed, "starts": starts, "mapper": mapper, "noise": noise, "delay_frames": delay_frames,
-                "robot": robot}
+                "robot": robot, "actions": actions}
     return EvalResult(controller=getattr(controller, "name", str(controller)), seconds=time.perf_counter() - t0,
                       settings=settings, trails=trails, **cat)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 
 from core.learning.lem import CURRICULA, Curriculum
+from core.learning.runner import ACTION_MODES
 from core.params import LearningParams, field_docs
 from core.perception.factory import MAPPERS, NOISES
 from core.sim.robot import ROBOTS
@@ -47,6 +48,8 @@ class TrainConfig:
     "At most this many metric records are kept in memory (older ones are thinned)."
     checkpoint_every: int = 0
     "Checkpoint every this many primitive steps (0: never); part of the run, as each one rebuilds the world."
+    actions: str = "state-change"
+    "state-change (paper 4.2: a primitive repeats until the state changes) or primitive (one 33 ms primitive per action, Eqn 3 per primitive: Fig 3's deviation problem)."
 
     def validate(self) -> "TrainConfig":
         if self.curriculum not in CURRICULA:
@@ -55,6 +58,8 @@ class TrainConfig:
             raise ValueError(f"mapper must be one of {', '.join(MAPPERS)}")
         if self.robot not in ROBOTS:
             raise ValueError(f"robot must be one of {', '.join(ROBOTS)}")
+        if self.actions not in ACTION_MODES:
+            raise ValueError(f"actions must be one of {', '.join(ACTION_MODES)}")
         if self.noise not in NOISES:
             raise ValueError(f"noise must be one of {', '.join(NOISES)}")
         if not 0.0 < self.alpha <= 1.0:

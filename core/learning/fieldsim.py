@@ -28,7 +28,8 @@ _ATTEMPT_CODE[[GOAL, OUT, NONE]] = 1, 2, 3
 class FieldSim:
     def __init__(self, n_fields: int, rng: np.random.Generator, params: Params | None = None,
                  mapper: str = "geometric", noise: str = "none", delay_frames: int = 0,
-                 noise_rng: np.random.Generator | None = None, robot: str = "ideal"):
+                 noise_rng: np.random.Generator | None = None, robot: str = "ideal",
+                 actions: str = "state-change"):
         self.params = params or Params()
         self.n = n_fields
         self.rng = rng
@@ -36,7 +37,7 @@ class FieldSim:
         self.world = World(n_fields, self.params.field, self.robot, self.rng)
         self.mapper = make_mapper(mapper, n_fields, self.params, noise, delay_frames, noise_rng, self.robot)
         self.start_mapper = make_mapper("geometric", 1, self.params)
-        self.runner = ActionRunner(self.world, self.mapper, self.params)
+        self.runner = ActionRunner(self.world, self.mapper, self.params, actions)
         self._pool, self._pool_key, self._pool_pos = None, None, 0
         # the states and memories of the pool's starts, mapped with the pool (plain geometric
         # mapper only: noise and vision map every start as it is placed)

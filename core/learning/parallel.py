@@ -23,10 +23,10 @@ from core.learning.lem import state_sets
 from core.learning.sim_state import set_sim_state, sim_state
 
 
-def _worker(conn, n_fields, seed_seq, params, mapper, noise, delay_frames, curriculum, robot):
+def _worker(conn, n_fields, seed_seq, params, mapper, noise, delay_frames, curriculum, robot, actions):
     rng = np.random.default_rng(seed_seq)
     noise_rng = np.random.default_rng(seed_seq.spawn(1)[0])
-    sim = FieldSim(n_fields, rng, params, mapper, noise, delay_frames, noise_rng, robot)
+    sim = FieldSim(n_fields, rng, params, mapper, noise, delay_frames, noise_rng, robot, actions)
     sets = [] if curriculum == "none" else state_sets(curriculum)
 
     def mask(stage):
@@ -81,7 +81,7 @@ class WorkerPool:
         for n, ss in zip(sizes, seeds):
             parent, child = ctx.Pipe()
             p = ctx.Process(target=_worker, args=(child, n, ss, params, config.mapper, config.noise,
-                                                  config.delay_frames, config.curriculum, config.robot),
+                                                  config.delay_frames, config.curriculum, config.robot, config.actions),
                             daemon=True)
             p.start()
             child.close()

@@ -19,6 +19,19 @@ from core.params import ActionParams, Params
 from core.sim.world import NONE, World
 from core.spaces.actions import LEFT_COMMAND, N_ACTIONS, RIGHT_COMMAND
 
+ACTION_MODES = ("state-change", "primitive")
+"""What one action is: state-change (paper 4.2: the primitive repeats until the state changes,
+at most ``ActionParams.max_primitives_per_action``) or primitive (one 33 ms primitive, the
+state-action deviation problem of paper 4.2 / Fig 3)."""
+
+
+def action_cap(actions: str, params: Params | None = None) -> int:
+    """The most primitives one action takes in mode ``actions`` (``ACTION_MODES``): the
+    params' cap for state-change actions, 1 for primitive ones. ``action_ends`` stays the one rule."""
+    if actions not in ACTION_MODES:
+        raise ValueError(f"actions must be one of {', '.join(ACTION_MODES)}")
+    return (params or Params()).actions.max_primitives_per_action if actions == "state-change" else 1
+
 
 def action_ends(new_state, start_state, outcome, action_primitives, attempt_primitives, attempt_cap: int,
                 action_cap: int):
@@ -58,13 +71,16 @@ class ActionEnd:
 
 
 class ActionRunner:
-    """World + mapper + the repeat-until-the-state-changes action, for N fields."""
+    """World + mapper + the repeat-until-the-state-changes action, for N fields
+    (``actions="primitive"``: every action one primitive, the paper's Fig 3 ablation)."""
 
-    def __init__(self, world: World, mapper, params: Params | None = None):
+    def __init__(self, world: World, mapper, params: Params | None = None, actions: str = "state-change"):
         self.world = world
         self.mapper = mapper
         self.params = params or Params()
         self.ap: ActionParams = self.params.actions
+        self.actions = actions
+        self.action_cap = action_cap(actions, self.params)  # per run: the shared Params stay as they are
         n = world.n
         self.n = n
         self.state = np.zeros(n, dtype=np.int64)
@@ -134,7 +150,7 @@ class ActionRunner:
         new_state = self.mapper.map(self.world)
         done, truncated = action_ends(new_state, self.start_state, outcome, self.action_primitives,
                                       self.attempt_primitives, self.ap.max_primitives_per_attempt,
-                                      self.ap.max_primitives_per_action)
+                                      self.action_cap)
         if not all_active:
             truncated &= active
             done &= active

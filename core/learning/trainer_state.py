@@ -37,8 +37,11 @@ from core.spaces import states as S
 from core.spaces.actions import N_ACTIONS
 
 COUNTERS = ("primitives", "updates", "attempts", "goals", "outs", "timeouts", "recent_n", "next_check",
-            "next_checkpoint")
+            "next_checkpoint", "self_loops")
 """The Trainer's counters, listed once: ``Trainer.counters()`` reads them, checkpoints store them."""
+LATER_COUNTERS = {"self_loops": 0}
+"""Counters added after checkpoints were first written, with the value an older checkpoint
+resumes them at (self_loops: updates with s' == s, counted again from the resume)."""
 
 
 def params_dict(params) -> dict:
@@ -96,7 +99,7 @@ def check_trainer_state(config, params, arrays: dict, meta: dict, recent_len: in
     if not isinstance(c, dict):
         raise ValueError("counters missing")
     for k in COUNTERS:
-        if k != "next_checkpoint":
+        if k != "next_checkpoint" and not (k in LATER_COUNTERS and k not in c):
             count_of(c, k)
     if config.checkpoint_every:
         count_of(c, "next_checkpoint")
@@ -144,7 +147,7 @@ def load_trainer_state(trainer, arrays: dict, meta: dict) -> None:
     states = [(sim_arrays(arrays, j), sm) for j, sm in enumerate(meta["sims"])]
     t.q[...] = arrays["q"]
     t.recent[...] = arrays["recent"]
-    t.set_counters(meta["counters"])
+    t.set_counters(LATER_COUNTERS | meta["counters"])
     t.wall_s = float(meta["wall_s"])
     cur = dict(meta["curriculum"])
     prev = arrays.get("curriculum_prev_max")

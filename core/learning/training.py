@@ -35,12 +35,13 @@ class Trainer:
         self._pool: WorkerPool | None = None
         # with several workers the fields live in the worker processes (core/learning/parallel.py)
         self.sim = None if c.workers > 1 else FieldSim(c.fields, self.rng, self.params, c.mapper, c.noise,
-                                                       c.delay_frames, np.random.default_rng(c.seed + 7919), c.robot)
+                                                       c.delay_frames, np.random.default_rng(c.seed + 7919), c.robot,
+                                                       c.actions)
         self.q = new_qtable()
         self.curriculum = Curriculum(c.curriculum, c.alpha, c.gamma, c.dt, c.stop_after)
         # the counters (trainer_state.COUNTERS): primitives, updates, attempts, goals, outs, timeouts,
-        # recent_n, next_check (updates at which the next LEM check falls) and next_checkpoint
-        # (primitives at which the next one falls; None: no checkpoints)
+        # recent_n, next_check (updates at which the next LEM check falls), next_checkpoint
+        # (primitives at which the next one falls; None: no checkpoints) and self_loops (updates with s' == s)
         self.set_counters({k: 0 for k in trainer_state.COUNTERS} | {
             "next_check": c.dt, "next_checkpoint": 0 if c.checkpoint_every else None})
         self.recent = np.zeros(1000, dtype=np.int8)  # outcomes of the last attempts (1 goal, 2 out, 3 timeout)
@@ -101,6 +102,7 @@ class Trainer:
         r = np.where(outcome == GOAL, self.params.learning.reward_goal, 0.0)
         q_update(self.q, s, a, r, s_next, outcome != 0, c.alpha, c.gamma)
         self.updates += len(s)
+        self.self_loops += int(np.count_nonzero(s_next == s))
         if self.updates >= self.next_check and not self.restart_pending:
             rec = self.curriculum.check(self.q, self.primitives, self.updates)
             rec["attempts"] = self.attempts
@@ -254,4 +256,5 @@ class Trainer:
             "shifts": [dict(s) for s in self.curriculum.shifts], "converged": bool(self.curriculum.converged),
             "sum_max_q": float(self.q.max(axis=1).sum()),
             "success_recent": self.success_recent(),
+            "self_loop_share": self.self_loops / self.updates if self.updates else float("nan"),
         }
