@@ -4,6 +4,21 @@ Prints one line per configuration: ``bench_sim fields=N workers=W steps_per_s=X`
 Each step is one 33 ms primitive on one field: pymunk physics, outcomes, the
 pinhole mapper and the repeat-until-the-state-changes bookkeeping (random actions).
 ``workers=2`` runs two independent processes (one per core) and sums their rates.
+
+Then the native vector environment, ``gym.make_vec("LemSoccer-v0", num_envs=1024)`` in
+this process (random actions; field-primitives counted from ``info["primitive_steps"]``),
+as ``key value`` lines:
+
+* ``vector_env_n1024_primitives_per_s`` and ``vector_env_ratio``, to the ``fields=1024
+  workers=1`` figure above, measured just after it;
+* ``vector_env_cpu_ratio``: the same ratio in this process's CPU time, the two alternating
+  in three rounds (steadier when other processes share the cores);
+* ``vector_env_skipped_share``: the share of primitives that were still frames, fast-forwarded
+  (``core.learning.vector_fields.SoloRunner``), and ``vector_env_stepped_*`` with every
+  primitive stepped;
+* ``pymunk_ceiling_n1024_primitives_per_s``: pymunk's own batched ceiling for 1024 fields
+  (``World.drive`` at constant velocities: physics and batch I/O only), and
+  ``vector_env_pymunk_ratio``.
 """
 from __future__ import annotations
 
@@ -13,8 +28,10 @@ import time
 
 import numpy as np
 
+VECTOR_FIELDS = 1024
 
-def run(fields: int, seconds: float, seed: int = 0) -> float:
+
+def run(fields: int, seconds: float, seed: int = 0, clock=time.perf_counter) -> float:
     from core.learning.runner import ActionRunner
     from core.perception.mapper import GeometricMapper
     from core.sim.starts import sample_anywhere
@@ -27,8 +44,8 @@ def run(fields: int, seconds: float, seed: int = 0) -> float:
     runner.place(idx, *sample_anywhere(rng, fields))
     runner.begin(idx, rng.integers(9, size=fields))
     steps = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
+    t0 = clock()
+    while clock() - t0 < seconds:
         for _ in range(20):
             end = runner.step()
             steps += fields
@@ -37,6 +54,47 @@ def run(fields: int, seconds: float, seed: int = 0) -> float:
                 if len(over):
                     runner.place(over, *sample_anywhere(rng, len(over)))
                 runner.begin(end.idx, rng.integers(9, size=len(end.idx)))
+    return steps / (clock() - t0)
+
+
+def make_vector_env(fields: int, seed: int = 0):
+    import gymnasium as gym
+
+    import core  # noqa: F401  (registers LemSoccer-v0)
+
+    env = gym.make_vec("LemSoccer-v0", num_envs=fields)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    env.step(rng.integers(9, size=fields))
+    return env, rng
+
+
+def run_vector_env(env, rng, seconds: float, clock=time.perf_counter) -> tuple[float, float]:
+    """(field-primitives per second, share fast-forwarded) of the vector env with random actions."""
+    n, runner = env.num_envs, env.unwrapped.runner
+    prims, skipped0 = 0, runner.skipped
+    t0 = clock()
+    while clock() - t0 < seconds:
+        info = env.step(rng.integers(9, size=n))[4]
+        prims += int(info["primitive_steps"].sum())
+    return prims / (clock() - t0), (runner.skipped - skipped0) / max(prims, 1)
+
+
+def run_pymunk(fields: int, seconds: float, seed: int = 0) -> float:
+    """pymunk's batched ceiling: ``World.drive`` of every field at constant velocities."""
+    from core.sim.starts import sample_anywhere
+    from core.sim.world import World
+
+    rng = np.random.default_rng(seed)
+    world = World(fields)
+    world.place_many(np.arange(fields), *sample_anywhere(rng, fields))
+    v, w = world.wheel_velocities(rng.integers(-1, 2, size=fields), rng.integers(-1, 2, size=fields))
+    steps = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        for _ in range(20):
+            world.drive(v, w)
+        steps += 20 * fields
     return steps / (time.perf_counter() - t0)
 
 
@@ -48,6 +106,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=3.0)
     args = ap.parse_args()
+    vector = {}
     for fields, workers in ((1, 1), (1024, 1), (1024, 2)):
         if workers == 1:
             rate = run(fields, args.seconds)
@@ -55,6 +114,29 @@ def main() -> None:
             with mp.get_context("spawn").Pool(workers) as pool:
                 rate = sum(pool.map(_worker, [(fields, args.seconds, s) for s in range(workers)]))
         print(f"bench_sim fields={fields} workers={workers} steps_per_s={rate:.0f}", flush=True)
+        if (fields, workers) == (1024, 1):  # measured next to the figure it is compared with
+            vector["base"] = rate
+            env, rng = make_vector_env(VECTOR_FIELDS)
+            vector["fast"], vector["skipped"] = run_vector_env(env, rng, args.seconds)
+            env.unwrapped.runner.fast_forward = False
+            vector["stepped"], _ = run_vector_env(env, rng, args.seconds)
+            env.unwrapped.runner.fast_forward = True
+            # the same comparison in this process's CPU time, the two alternating in rounds
+            cpu = time.process_time
+            rounds = [(run(fields, args.seconds / 3, clock=cpu), run_vector_env(env, rng, args.seconds / 3, cpu)[0])
+                      for _ in range(3)]
+            vector["cpu_ratio"] = sum(v for _, v in rounds) / sum(b for b, _ in rounds)
+            env.close()
+            vector["pymunk"] = run_pymunk(VECTOR_FIELDS, args.seconds)
+    n = VECTOR_FIELDS
+    print(f"vector_env_n{n}_primitives_per_s {vector['fast']:.0f}")
+    print(f"vector_env_ratio {vector['fast'] / vector['base']:.3f}")
+    print(f"vector_env_cpu_ratio {vector['cpu_ratio']:.3f}")
+    print(f"vector_env_skipped_share {vector['skipped']:.3f}")
+    print(f"vector_env_stepped_n{n}_primitives_per_s {vector['stepped']:.0f}")
+    print(f"vector_env_stepped_ratio {vector['stepped'] / vector['base']:.3f}")
+    print(f"pymunk_ceiling_n{n}_primitives_per_s {vector['pymunk']:.0f}")
+    print(f"vector_env_pymunk_ratio {vector['fast'] / vector['pymunk']:.3f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -1,20 +1,22 @@
 """The Gymnasium environment ``LemSoccer-v0``: one field of paper Section 6.1."""
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
-import numpy as np
 from gymnasium import spaces
 
-from core.learning.runner import ActionRunner
+from core.learning.onefield import make_engine
 from core.params import Params
-from core.perception.factory import is_noisy, make_mapper, with_robot
-from core.perception.mapper import GeometricMapper
 from core.sim.robot import robot_model
 from core.sim.starts import sample_anywhere
 from core.sim.topview import draw_field
-from core.sim.world import OUTCOME_NAMES, World
+from core.sim.world import OUTCOME_NAMES
 from core.spaces import states as S
 from core.spaces.actions import ACTION_LABELS, N_ACTIONS
+
+RESET_OPTIONS = ("robot", "ball")
+_LABELS = tuple(S.label(s) for s in range(S.N_STATES))  # S.label of every state, made once
 
 
 class LemSoccerEnv(gym.Env):
@@ -37,7 +39,9 @@ class LemSoccerEnv(gym.Env):
 
     ## Starting State
     Robot pose and ball uniform over the field (the paper's start without LEM), or
-    given by ``reset(options={"robot": (x, y, theta), "ball": (x, y)})``.
+    given by ``reset(options={"robot": (x, y, theta), "ball": (x, y)})``: both centres
+    inside the field (|x|, |y| <= field_size / 2) and the ball clear of the robot's box;
+    any other option or placement is a ValueError.
 
     ## Reward
     1 when the ball is kicked into the goal, 0 otherwise (paper 4.1c).
@@ -54,17 +58,25 @@ class LemSoccerEnv(gym.Env):
     ``"real"`` (the real robot of paper 6.2 and 7: camera image, noise with lasting
     transmitter errors, 2 frames of delay, an eccentric ball, unequal wheels) or one of
     those effects alone (``core.sim.robot.ROBOTS``); ``params``: a
-    ``core.params.Params``; ``render_mode``: ``"rgb_array"`` draws the field from above.
+    ``core.params.Params``; ``render_mode``: ``"rgb_array"`` draws the field from above;
+    ``engine``: ``"scalar"`` (one field in scalar Python, ``core.learning.onefield``) or
+    ``"batched"`` (the batched machinery of the training fields on one field: the same
+    results, slower; it does not pickle).
 
     ``info`` keys: ``primitive_steps``, ``outcome``, ``state_label``, ``action_label``,
-    ``true_state``, ``true_state_label`` (geometric mapper on the same pose),
+    ``true_state``, ``true_state_label`` (the noise-free geometric mapper on the same
+    poses, its lost-side memory following every primitive like the observation's),
     ``robot_pose``, ``ball_xy``.
+
+    The environment copies (``copy.deepcopy``) and pickles; a copy continues exactly like
+    the original.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
     def __init__(self, mapper: str = "geometric", noise: str | None = None, delay_frames: int = 0,
-                 params: Params | None = None, render_mode: str | None = None, robot: str = "ideal"):
+                 params: Params | None = None, render_mode: str | None = None, robot: str = "ideal",
+                 engine: str = "scalar"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.params = params or Params()
@@ -75,77 +87,88 @@ class LemSoccerEnv(gym.Env):
         self.robot = robot_model(robot, self.params)
         self.observation_space = spaces.Discrete(S.N_STATES)
         self.action_space = spaces.Discrete(N_ACTIONS)
-        # the eccentric ball draws from the env's generator once reset() has seeded it
-        self.world = World(1, self.params.field, self.robot, np.random.default_rng(0))
-        self._make_mapper()
-        self.runner = ActionRunner(self.world, self.mapper, self.params)
-        self.truth = GeometricMapper(1, self.params.field, self.params.camera, self.params.states)
-
-    def _make_mapper(self, rng=None):
-        self.mapper = make_mapper(self.mapper_name, 1, self.params, self.noise, self.delay_frames, rng, self.robot)
+        self.engine = make_engine(engine, self.params, self.robot, mapper, noise, self.delay_frames)
+        self._trail = []
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        start = self._start(options)
         super().reset(seed=seed)
-        self.world.rng = self.np_random
-        if is_noisy(*with_robot(self.mapper_name, self.noise, self.delay_frames, self.robot)[1:]):
-            # the mapper's noise draws from the env's generator: same seed, same run
-            self._make_mapper(self.np_random)
-            self.runner.mapper = self.mapper
-        options = options or {}
-        if "robot" in options or "ball" in options:
-            robot = options.get("robot")
-            ball = options.get("ball")
-            if robot is None or ball is None:
-                raise ValueError("options need both 'robot' (x, y, theta) and 'ball' (x, y)")
-            if len(robot) != 3 or len(ball) != 2:
-                raise ValueError("'robot' is (x, y, theta) and 'ball' is (x, y)")
-            h = self.params.field.half
-            if max(abs(robot[0]), abs(robot[1]), abs(ball[0]), abs(ball[1])) > h:
-                raise ValueError(f"robot and ball must be inside the field |x|, |y| <= {h}")
-            rxy, th, bxy = np.array([robot[:2]], float), np.array([robot[2]], float), np.array([ball], float)
-        else:
+        self.engine.seed(self.np_random)
+        if start is None:
             rxy, th, bxy = sample_anywhere(self.np_random, 1, self.params)
-        state = self.runner.place([0], rxy, th, bxy)
-        self.truth.reset(self.world, [0])
-        true_state = int(self.truth.map(self.world)[0])
-        self._trail = [tuple(self.world.robot_xy[0])]
-        obs = int(state[0])
-        return obs, self._info(obs, true_state, 0, None, None)
+            start = (float(rxy[0, 0]), float(rxy[0, 1]), float(th[0])), (float(bxy[0, 0]), float(bxy[0, 1]))
+        (rx, ry, th), ball = start
+        obs, true_state = self.engine.place((rx, ry), th, ball)
+        robot_pose, ball_xy = self.engine.pose()
+        self._trail = [robot_pose[:2]]
+        return obs, self._info(obs, true_state, 0, None, None, robot_pose, ball_xy)
+
+    def _start(self, options):
+        """The placement ``options`` ask for, ((x, y, theta), (x, y)), or None; ValueError
+        for unknown options and impossible placements."""
+        if not options:
+            return None
+        if not isinstance(options, dict):
+            raise TypeError(f"options must be a dict, got {type(options).__name__}")
+        unknown = sorted(map(str, set(options) - set(RESET_OPTIONS)))
+        if unknown:
+            raise ValueError(f"unknown reset options {', '.join(unknown)}; the options are 'robot' (x, y, theta) "
+                             "and 'ball' (x, y)")
+        robot, ball = options.get("robot"), options.get("ball")
+        if robot is None or ball is None:
+            raise ValueError("options need both 'robot' (x, y, theta) and 'ball' (x, y)")
+        try:
+            robot, ball = tuple(float(v) for v in robot), tuple(float(v) for v in ball)
+        except (TypeError, ValueError):
+            raise ValueError("'robot' is (x, y, theta) and 'ball' is (x, y), numbers") from None
+        if len(robot) != 3 or len(ball) != 2:
+            raise ValueError("'robot' is (x, y, theta) and 'ball' is (x, y)")
+        if not all(math.isfinite(v) for v in robot + ball):
+            raise ValueError(f"robot {robot} and ball {ball} must be finite numbers")
+        fp = self.params.field
+        h = fp.half
+        for what, (x, y) in (("robot", robot[:2]), ("ball", ball)):
+            if max(abs(x), abs(y)) > h:
+                raise ValueError(f"{what} ({x}, {y}) is outside the field: |x|, |y| <= {h}")
+        # the ball's disc against the robot's box (length along the heading)
+        dx, dy = ball[0] - robot[0], ball[1] - robot[1]
+        c, s = math.cos(robot[2]), math.sin(robot[2])
+        along, across = dx * c + dy * s, dy * c - dx * s
+        hl, hw = fp.robot_length / 2.0, fp.robot_width / 2.0
+        ox, oy = along - min(max(along, -hl), hl), across - min(max(across, -hw), hw)
+        if ox * ox + oy * oy < fp.ball_radius ** 2:
+            raise ValueError(f"ball ({ball[0]}, {ball[1]}) overlaps the robot's box at {robot}")
+        return robot, ball
 
     def step(self, action):
-        if not self.action_space.contains(action):
+        if not (type(action) is int and 0 <= action < N_ACTIONS) and not self.action_space.contains(action):
             raise ValueError(f"action must be in 0..8, got {action!r}")
-        end = self.runner.run_action([0], [int(action)])
-        true_state = int(self.truth.map(self.world)[0])
-        obs = int(end.next_state[0])
-        outcome = OUTCOME_NAMES[int(end.outcome[0])]
-        truncated = bool(end.truncated[0])
-        if truncated:
-            outcome = "timeout"
-        terminated = bool(end.terminated[0])
+        end = self.engine.act(int(action))
+        outcome = "timeout" if end.truncated else OUTCOME_NAMES[end.outcome]
+        terminated = outcome in ("goal", "out")
         reward = self.params.learning.reward_goal if outcome == "goal" else 0.0
-        self._trail.append(tuple(self.world.robot_xy[0]))
-        return obs, float(reward), terminated, truncated, self._info(obs, true_state, int(end.primitives[0]),
-                                                                      outcome, int(action))
+        robot_pose, ball_xy = self.engine.pose()
+        self._trail.append(robot_pose[:2])
+        return end.state, float(reward), terminated, end.truncated, self._info(
+            end.state, end.true_state, end.primitives, outcome, int(action), robot_pose, ball_xy)
 
-    def _info(self, obs, true_state, prims, outcome, action):
+    def _info(self, obs, true_state, prims, outcome, action, robot_pose, ball_xy):
         return {
             "primitive_steps": prims,
             "outcome": outcome,
-            "state_label": S.label(obs),
+            "state_label": _LABELS[obs],
             "action_label": None if action is None else ACTION_LABELS[action],
             "true_state": true_state,
-            "true_state_label": S.label(true_state),
-            "robot_pose": (float(self.world.robot_xy[0, 0]), float(self.world.robot_xy[0, 1]),
-                           float(self.world.robot_theta[0])),
-            "ball_xy": (float(self.world.ball_xy[0, 0]), float(self.world.ball_xy[0, 1])),
+            "true_state_label": _LABELS[true_state],
+            "robot_pose": robot_pose,
+            "ball_xy": ball_xy,
         }
 
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        return draw_field(self.world.robot_xy[0], self.world.robot_theta[0], self.world.ball_xy[0],
-                          self.params, trail=self._trail)
+        (rx, ry, th), ball_xy = self.engine.pose()
+        return draw_field((rx, ry), th, ball_xy, self.params, trail=self._trail)
 
     def close(self):
         pass

@@ -13,6 +13,7 @@ import numpy as np
 from core.params import Params
 from core.perception.mapper import GeometricMapper
 from core.perception.noise import NOISE_PRESETS, NoiseParams, NoisyMapper
+from core.perception.scalar import FieldMapper
 from core.perception.vision import VisionMapper
 from core.sim.robot import RobotModel
 
@@ -73,3 +74,18 @@ def make_mapper(name: str, n_fields: int, params: Params | None = None, noise="n
         base = GeometricMapper(n_fields, params.field, params.camera, params.states)
         return NoisyMapper(base, **opts) if noisy else base
     return VisionMapper(n_fields, params, **opts)
+
+
+def make_field_mapper(name: str, params: Params | None = None, noise="none", delay_frames: int | None = 0,
+                      rng: np.random.Generator | None = None, robot: RobotModel | None = None) -> FieldMapper:
+    """``make_mapper`` for a single field, in scalar Python (core.perception.scalar.FieldMapper):
+    the mapper ``make_mapper`` builds for one field decides the measurement (the exact
+    projection, or the vision mapper's ``measure_one``) and lends its noise model (drawing
+    from ``rng``); ``source`` is that mapper."""
+    params = params or Params()
+    source = make_mapper(name, 1, params, noise, delay_frames, rng, robot)
+    measure = source.measure_one if isinstance(source, VisionMapper) else None
+    mapper = FieldMapper(params.field, params.camera, params.states, getattr(source, "noise", None), measure,
+                         source.name)
+    mapper.source = source
+    return mapper

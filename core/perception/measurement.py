@@ -111,6 +111,18 @@ class ImageMeasurer:
         self._mask = np.empty((self.height - hr, self.width), np.uint8)
         self._col_index = np.arange(self.width)
         self._row_index = np.arange(self.height - hr)
+        # what __init__ builds from the parameters: scratch buffers (some of them views of
+        # others, which a pickle or a deepcopy would cut loose), tables and the camera
+        self._derived = set(self.__dict__) - {"params"}
+
+    def __getstate__(self) -> dict:
+        """The plain state: the parameters and what subclasses hold; the derived buffers
+        are rebuilt by ``__setstate__``, so they come back attached to each other."""
+        return {k: v for k, v in self.__dict__.items() if k not in self._derived and k != "_derived"}
+
+    def __setstate__(self, state: dict) -> None:
+        ImageMeasurer.__init__(self, state["params"])
+        self.__dict__.update(state)
 
     # ------------------------------------------------------------ measuring
     def measure(self, image: np.ndarray) -> tuple:

@@ -197,6 +197,87 @@ class NoiseModel:
         return self.delay(out, idx), noisy
 
 
+    # -------------------------------------------- one field in scalar Python
+    # The methods above for field i alone, on Python floats, with the same draws from the
+    # generator in the same order (every draw is made, hit or not, as above) and the same
+    # arithmetic: tests/test_scalar_mapper.py holds each equal to its array twin.
+
+    def perturb_one(self, feat: list) -> list:
+        """``perturb`` of one field's features, the list ``core.perception.scalar.FEATURES``."""
+        p, rng = self.params, self.rng
+        if not (p.ball_edge_miss or p.goal_edge_miss or p.phantom):
+            return feat
+        bseen, bx, bd, gseen, gx, gh, go = feat
+        if p.ball_edge_miss:
+            hit = rng.random() < p.ball_edge_miss and bseen
+            factor = rng.uniform(*p.ball_shrink)
+            side = -1.0 if rng.random() < 0.5 else 1.0
+            lost = bd * (1.0 - factor)
+            if hit:
+                bx, bd = bx - side * lost / (2.0 * self.half_w), bd * factor
+        if p.goal_edge_miss:
+            hit = rng.random() < p.goal_edge_miss and gseen
+            factor = rng.uniform(*p.goal_shrink)
+            hL, hR = (gh * (1.0 - go), gh) if go >= 0 else (gh, gh * (1.0 + go))  # _goal_sides
+            left = rng.random() < 0.5
+            if hit:
+                if left:
+                    hL = hL * factor
+                else:
+                    hR = hR * factor
+                gh = max(hL, hR)
+                go = (hR - hL) / (gh if gh > 0 else 1.0)
+        if p.phantom:
+            hit = rng.random() < p.phantom
+            x, size, grow = rng.uniform(-1.0, 1.0), rng.uniform(3.0, 30.0), rng.uniform(1.1, 1.6)
+            if hit:
+                bx, bd, bseen = (bx, bd * grow, bseen) if bseen else (x, size, True)
+            hit = rng.random() < p.phantom
+            x, size, grow, orient = (rng.uniform(-1.0, 1.0), rng.uniform(5.0, 45.0), rng.uniform(1.1, 1.6),
+                                     rng.uniform(-0.3, 0.3))
+            if hit:
+                gx, gh, go, gseen = (gx, gh * grow, go, gseen) if gseen else (x, size, orient, True)
+        return [bseen, bx, bd, gseen, gx, gh, go]
+
+    def transmit_one(self, state: int, i: int = 0) -> int:
+        """``transmit`` of field i's state."""
+        p, rng = self.params.transmitter, self.rng
+        if not p:
+            return state
+        u = rng.random()
+        if self.params.transmitter_persist:
+            hit = u < self.params.transmitter_persist if self._garbage[i] else u < p
+            self._garbage[i] = hit
+        else:
+            hit = u < p
+        if not hit:
+            return state
+        ball, goal = divmod(state, S.N_GOAL)
+        wrong_ball = (ball + int(rng.integers(1, S.N_BALL))) % S.N_BALL
+        wrong_goal = (goal + int(rng.integers(1, S.N_GOAL))) % S.N_GOAL
+        return wrong_ball * S.N_GOAL + wrong_goal
+
+    def delay_one(self, state: int, i: int = 0) -> int:
+        """``delay`` of field i's state."""
+        k = self.params.delay_frames
+        if k == 0:
+            return state
+        line = self._line
+        if self._empty[i]:
+            line[:, i] = state
+            self._empty[i] = False
+        for j in range(k):
+            line[j, i] = line[j + 1, i]
+        line[k, i] = state
+        return int(line[0, i])
+
+    def state_one(self, feat: list, memory: list, classifier, i: int = 0) -> int:
+        """``states`` of field i: features (a list) -> state; ``classifier.classify(feat,
+        memory)`` (``core.perception.scalar.Projector``) updates the memory [ball, goal]."""
+        state = classifier.classify(self.perturb_one(feat), memory)
+        return self.delay_one(self.transmit_one(state, i), i)
+
+
 def _goal_sides(goal_h, goal_o):
     """The two side heights (left, right) from goal_h = max and goal_o = (hR - hL) / max."""
     hR = np.where(goal_o >= 0, goal_h, goal_h * (1.0 + goal_o))

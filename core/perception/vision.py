@@ -58,10 +58,18 @@ class VisionMapper(ImageMeasurer):
         self.goal_memory = np.ones(self.n, dtype=np.int8)
         self.last_features: dict[str, np.ndarray] | None = None
         self.last_images = np.zeros((self.n, self.height, self.width, 3), np.uint8)
-        self._batch = np.empty((BATCH_FIELDS, self.height, self.width, 3), np.uint8)
+        self._make_batch()
         self.noise = None
         if noise not in (None, "none") or delay_frames:
             self.noise = NoiseModel(self.n, noise, delay_frames, rng, self.cam)
+
+    def _make_batch(self) -> None:
+        self._batch = np.empty((BATCH_FIELDS, self.height, self.width, 3), np.uint8)
+        self._derived.add("_batch")  # scratch: rebuilt on unpickling, not saved
+
+    def __setstate__(self, state: dict) -> None:
+        super().__setstate__(state)
+        self._make_batch()
 
     # ------------------------------------------------------------- features
     def features(self, robot_xy, robot_theta, ball_xy, image_rows=None) -> dict[str, np.ndarray]:
@@ -93,6 +101,17 @@ class VisionMapper(ImageMeasurer):
             if keep is not None and not direct:
                 self.last_images[keep[i0:i1]] = images
         return {k: (table[j] != 0.0) if k.endswith("_seen") else table[j] for j, k in enumerate(keys)}
+
+    def measure_one(self, robot_xy, robot_theta, ball_xy, row: int = 0) -> list:
+        """``features`` of one pose as the list ``core.perception.scalar.FEATURES`` of Python
+        values (the same values: one image is measured by ``measure``), its image drawn
+        into ``last_images[row]``; for a single field, where ``features`` costs more in
+        its batch bookkeeping than in the image."""
+        image = self.last_images[row]
+        np.copyto(image, self.camera.background)
+        self.camera.draw(image, robot_xy, robot_theta, ball_xy)
+        m = self.measure(image)
+        return [m[0] != 0.0, float(m[1]), float(m[2]), m[3] != 0.0, float(m[4]), float(m[5]), float(m[6])]
 
     # --------------------------------------------------------------- mapper
     def reset(self, world, idx) -> None:

@@ -32,6 +32,29 @@ _SET_FLAGS = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
 _GET_FLAGS = pb.BodyFields.POSITION | pb.BodyFields.ANGLE | pb.BodyFields.VELOCITY
 
 
+def wheel_velocities(left, right, p: FieldParams, robot: RobotModel):
+    """Eqn 9: (v, omega) from wheel commands in {-1, 0, 1}; equal wheel radii unless the
+    robot model gives them a mismatch m (R_r = R (1 + m/2), R_l = R (1 - m/2))."""
+    u = p.wheel_speed
+    vl = np.asarray(left, dtype=float) * u
+    vr = np.asarray(right, dtype=float) * u
+    m = robot.wheel_mismatch
+    if m:
+        vl, vr = vl * (1.0 - m / 2.0), vr * (1.0 + m / 2.0)
+    return 0.5 * (vr + vl), (vr - vl) / p.wheel_base
+
+
+def outcome_of(robot_x: float, robot_y: float, ball_x: float, ball_y: float, half: float, goal_half: float) -> int:
+    """``World.outcomes`` of one field in scalar Python (core.sim.field), with ``half`` =
+    ``FieldParams.half`` and ``goal_half`` = ``FieldParams.goal_width / 2``: GOAL where the
+    ball crossed the goal line between the posts, else OUT where the robot centre or the
+    ball is beyond a line, else NONE (tests/test_field.py holds the two equal, on the lines
+    too)."""
+    if abs(robot_x) > half or abs(robot_y) > half or abs(ball_x) > half or abs(ball_y) > half:
+        return GOAL if ball_y > half and abs(ball_x) <= goal_half else OUT
+    return NONE
+
+
 class World:
     """N soccer fields stepped together. All arrays are in field-local coordinates."""
 
@@ -172,15 +195,8 @@ class World:
 
     # ---------------------------------------------------------------- stepping
     def wheel_velocities(self, left, right):
-        """Eqn 9: (v, omega) from wheel commands in {-1, 0, 1}; equal wheel radii unless the
-        robot model gives them a mismatch m (R_r = R (1 + m/2), R_l = R (1 - m/2))."""
-        u = self.p.wheel_speed
-        vl = np.asarray(left, dtype=float) * u
-        vr = np.asarray(right, dtype=float) * u
-        m = self.robot.wheel_mismatch
-        if m:
-            vl, vr = vl * (1.0 - m / 2.0), vr * (1.0 + m / 2.0)
-        return 0.5 * (vr + vl), (vr - vl) / self.p.wheel_base
+        """Eqn 9 (``wheel_velocities``) for this world's field and robot."""
+        return wheel_velocities(left, right, self.p, self.robot)
 
     def step(self, left, right, active=None) -> np.ndarray:
         """Advance every field by one primitive (33 ms). left/right: wheel commands

@@ -1,0 +1,291 @@
+"""N separate fields for the vector environment, each exactly the single environment's field.
+
+A field of a shared ``World(N)`` sits ``tile_spacing`` metres from the origin, where pymunk's
+positions round on a coarser grid than at the origin: its trajectory parts from the same
+field alone (``World(1)``, the single environment's) at the 1e-15 level, and an idle field in
+a shared space is stepped (standing) where a single environment is not stepped at all. The
+vector environment promises that sub-env i runs exactly as ``LemSoccer-v0`` seeded with
+seed + i, so here every field is a ``World(1)`` of its own, and one loop steps all fields in
+flight with three C calls each (set the velocities, step the space, get the poses): the
+functions behind ``pymunk.batch`` (``pymunk._chipmunk_cffi``, pymunk 7), with one record
+buffer whose cursor runs through the fields. The arithmetic around them (Eqn 9 velocities,
+the ball's friction, outcomes, mapping) runs batched over the fields in flight, value for
+value as ``World.drive`` and ``ActionRunner.step`` compute it for one field. Fields with no
+action in flight are not stepped. A space per field costs more than one shared space (a
+``cpSpaceStep`` of two bodies is about the whole per-field cost of ``World(N)``): exactness
+is bought with speed (benchmarks/bench_sim.py).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pymunk.batch as pb
+from pymunk._chipmunk_cffi import ffi, lib
+
+from core.learning.runner import action_ends
+from core.params import Params
+from core.sim.robot import RobotModel
+from core.sim.world import OUT, World
+from core.spaces.actions import LEFT_COMMAND, RIGHT_COMMAND
+
+_SET = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
+_GET = pb.BodyFields.POSITION | pb.BodyFields.ANGLE | pb.BodyFields.VELOCITY
+
+
+def _batch_data(fields: pb.BodyFields, buf: pb.Buffer):
+    """pymunk's batch record descriptor over ``buf``; its float cursor advances as records are read
+    or written, so one buffer serves the spaces of many fields in turn."""
+    if not all(hasattr(lib, f) for f in ("cpSpaceEachBody", "cpSpaceStep", "pmSpaceBodySetIteratorFuncBatched",
+                                         "pmSpaceBodyGetIteratorFuncBatched")) or not hasattr(buf, "_float_arr"):
+        raise RuntimeError("this pymunk lacks the batch internals LemSoccerVectorEnv steps its fields with")
+    data = ffi.new("pmBatchedData *")
+    data.fields = fields.value
+    data.floatArray = buf._float_arr
+    data.intArray = buf._int_arr
+    return data
+
+
+class FieldView:
+    """Field i of ``SoloFields`` as a one-field world, what a single-field mapper reads: views into
+    the batched arrays, so always current."""
+
+    __slots__ = ("ball_xy", "robot_theta", "robot_xy")
+
+    def __init__(self, fields: SoloFields, i: int):
+        self.robot_xy = fields.robot_xy[i:i + 1]
+        self.robot_theta = fields.robot_theta[i:i + 1]
+        self.ball_xy = fields.ball_xy[i:i + 1]
+
+    def heading(self):
+        return np.cos(self.robot_theta), np.sin(self.robot_theta)
+
+
+class SoloFields:
+    """N fields, each a ``World(1)`` (its own pymunk space, at the origin), stepped together.
+
+    ``robot_xy``, ``robot_theta``, ``ball_xy``, ``ball_v`` are (N, ...) arrays changed in place
+    only (``FieldView`` and the mappers read them). ``rngs[i]`` draws field i's eccentric ball turns."""
+
+    def __init__(self, n: int, params: Params, robot: RobotModel):
+        self.n, self.params, self.robot = int(n), params, robot
+        self.p = params.field
+        self.worlds = [World(1, self.p, robot, np.random.default_rng(0)) for _ in range(self.n)]
+        self._spaces = [w.space._space for w in self.worlds]
+        self.rngs: list[np.random.Generator | None] = [None] * self.n
+        self.robot_xy = np.zeros((self.n, 2))
+        self.robot_theta = np.zeros(self.n)
+        self.ball_xy = np.zeros((self.n, 2))
+        self.ball_v = np.zeros((self.n, 2))
+        self._speed, self._turn = self.worlds[0].wheel_velocities(LEFT_COMMAND, RIGHT_COMMAND)
+        self._v = np.zeros(self.n)  # Eqn 9 speeds of the action in flight
+        self._w = np.zeros(self.n)
+        # primitives stepped in a row with the bounding boxes of ball and robot apart (no contact,
+        # so after ``collision_persistence`` of them the space holds no cached contact either)
+        self.apart = np.zeros(self.n, dtype=np.int64)
+        self._apart_at = np.hypot(self.p.robot_length, self.p.robot_width) / 2.0 + self.p.ball_radius + 1e-3
+        self._persistence = self.worlds[0].space.collision_persistence
+        # where ball and robot sit in a space's body records (pymunk's iteration order)
+        ids = pb.Buffer()
+        pb.get_space_bodies(self.worlds[0].space, pb.BodyFields.BODY_ID, ids)
+        order = np.frombuffer(ids.int_buf(), dtype=np.uintp).tolist()
+        w0 = self.worlds[0]
+        self._br, self._rr = order.index(w0.ball_bodies[0].id), order.index(w0.robot_bodies[0].id)
+        lay = pb.get_body_layout(_SET)
+        if lay.float_stride != 3 or lay[pb.BodyFields.ANGULAR_VELOCITY][0] != 2:
+            raise RuntimeError("unexpected pymunk velocity record layout")
+        self._set_rec = np.zeros((self.n, 2, 3))  # vx, vy, w of each body, fields in flight first
+        self._set_buf = pb.Buffer()
+        self._set_buf.set_float_buf(self._set_rec.reshape(-1))
+        self._set_data = _batch_data(_SET, self._set_buf)
+        self._get_buf = pb.Buffer()
+        self._get_data = _batch_data(_GET, self._get_buf)
+        lay = pb.get_body_layout(_GET)
+        self._stride = lay.float_stride
+        self._pos, self._ang, self._vel = (lay[f][0] for f in (pb.BodyFields.POSITION, pb.BodyFields.ANGLE,
+                                                               pb.BodyFields.VELOCITY))
+        self._set_fn = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
+        self._get_fn = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
+
+    def place(self, i: int, robot_xy, robot_theta: float, ball_xy) -> None:
+        """Field i at a pose, ball at rest: ``World.place_many`` on its own world."""
+        w = self.worlds[i]
+        w.place_many([0], [robot_xy], [robot_theta], [ball_xy])
+        self.robot_xy[i] = w.robot_xy[0]
+        self.robot_theta[i] = w.robot_theta[0]
+        self.ball_xy[i] = w.ball_xy[0]
+        self.ball_v[i] = 0.0
+        self.apart[i] = 0  # contacts cached before the move may linger
+
+    def resting(self, idx: np.ndarray) -> np.ndarray:
+        """Fields of idx where a primitive would change nothing: robot and ball standing (stop-stop,
+        ball at rest), their boxes apart and no contact cached. pymunk's step then only advances
+        its time stamps, which matter only against cached contacts, so every further primitive
+        of the action is the same still frame. Never with an eccentric ball (it draws each step)."""
+        if self.robot.eccentric_turn:
+            return np.zeros(len(idx), dtype=bool)
+        still = self._v[idx] == 0.0
+        still &= self._w[idx] == 0.0
+        still &= self.apart[idx] >= self._persistence
+        still &= np.logical_and.reduce(self.ball_v[idx] == 0.0, axis=1)
+        return still
+
+    def begin(self, idx, actions) -> None:
+        self._v[idx] = self._speed[actions]
+        self._w[idx] = self._turn[actions]
+
+    def drive(self, idx: np.ndarray) -> np.ndarray:
+        """One primitive on fields idx (``World.drive`` of each field's world); their outcome codes."""
+        k = len(idx)
+        p, br, rr = self.p, self._br, self._rr
+        theta, v = self.robot_theta[idx], self._v[idx]
+        rec = self._set_rec[:k]
+        np.multiply(v, np.cos(theta), out=rec[:, rr, 0])
+        np.multiply(v, np.sin(theta), out=rec[:, rr, 1])
+        rec[:, rr, 2] = self._w[idx]
+        rec[:, br, :2] = self.ball_v[idx]
+        self._set_buf._float_arr.num = 0
+        self._get_buf._float_arr.num = 0
+        each, step, dt = lib.cpSpaceEachBody, lib.cpSpaceStep, p.time_step
+        set_fn, set_data, get_fn, get_data = self._set_fn, self._set_data, self._get_fn, self._get_data
+        spaces = self._spaces
+        for i in idx.tolist():
+            space = spaces[i]
+            each(space, set_fn, set_data)
+            step(space, dt)
+            each(space, get_fn, get_data)
+        data = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(k, 2, self._stride)
+        pos = self._pos
+        robot_xy, ball_xy = data[:, rr, pos:pos + 2], data[:, br, pos:pos + 2]
+        self.robot_xy[idx] = robot_xy
+        self.robot_theta[idx] = data[:, rr, self._ang]
+        self.ball_xy[idx] = ball_xy
+        ball_v = data[:, br, self._vel:self._vel + 2] * p.ball_friction  # paper 6.1: x0.8 per step
+        speed2 = ball_v[:, 0] * ball_v[:, 0]
+        speed2 += ball_v[:, 1] * ball_v[:, 1]
+        ball_v = np.where((speed2 < p.ball_stop_speed ** 2)[:, None], 0.0, ball_v)
+        if self.robot.eccentric_turn:  # each field's generator, one draw per primitive as World(1)
+            sd, rngs = self.robot.eccentric_turn, self.rngs
+            turn = np.array([rngs[i].normal(0.0, sd, 1)[0] for i in idx.tolist()])
+            c, s = np.cos(turn), np.sin(turn)
+            vx, vy = ball_v[:, 0], ball_v[:, 1]
+            ball_v = np.stack([c * vx - s * vy, s * vx + c * vy], axis=1)
+        self.ball_v[idx] = ball_v
+        apart = np.logical_or.reduce(np.abs(ball_xy - robot_xy) > self._apart_at, axis=1)
+        self.apart[idx] = np.where(apart, self.apart[idx] + 1, 0)
+        # World.outcomes: out when the robot centre or the ball is beyond a line, goal between the posts
+        h = p.half
+        out = np.logical_or.reduce(np.abs(robot_xy) > h, axis=1)
+        out |= np.logical_or.reduce(np.abs(ball_xy) > h, axis=1)
+        goal = ball_xy[:, 1] > h
+        goal &= np.abs(ball_xy[:, 0]) <= p.goal_width / 2.0
+        code = out.view(np.int8) * np.int8(OUT)
+        code -= goal.view(np.int8)
+        return code
+
+
+class BatchMapping:
+    """One mapper for all fields (the plain geometric mapper: no generator, per-field arithmetic)."""
+
+    def __init__(self, mapper, fields: SoloFields):
+        self.mapper, self.fields = mapper, fields
+
+    def start(self, idx) -> np.ndarray:
+        return self.mapper.reset_and_map(self.fields, idx)
+
+    def map(self, idx) -> np.ndarray:
+        return self.mapper.map(self.fields, idx)
+
+
+class FieldMapping:
+    """A one-field mapper per field (noise, delay, camera image), each drawing from its field's
+    generator, called as the single environment calls its own."""
+
+    def __init__(self, make, fields: SoloFields):
+        self.make = make
+        self.views = [FieldView(fields, i) for i in range(fields.n)]
+        self.mappers = [make(None) for _ in range(fields.n)]
+        self._zero = np.zeros(1, dtype=np.int64)
+
+    def renew(self, i: int, rng) -> None:
+        self.mappers[i] = self.make(rng)
+
+    def start(self, idx) -> np.ndarray:
+        out = np.empty(len(idx), dtype=np.int64)
+        for j, i in enumerate(np.asarray(idx).tolist()):
+            m, view = self.mappers[i], self.views[i]
+            if hasattr(m, "reset_and_map"):
+                out[j] = m.reset_and_map(view, self._zero)[0]
+            else:
+                m.reset(view, self._zero)
+                out[j] = m.map(view, self._zero)[0]
+        return out
+
+    def map(self, idx) -> np.ndarray:
+        mappers, views = self.mappers, self.views
+        return np.array([mappers[i].map(views[i])[0] for i in idx.tolist()], dtype=np.int64)
+
+
+class SoloRunner:
+    """``ActionRunner``'s state-change action (paper 4.2) over ``SoloFields``: ``run`` begins one
+    action on each given field and steps the fields in flight until every action has ended.
+    ``truth`` (a batched noise-free geometric mapper, or None when the mapping is that one)
+    maps every primitive too, as the single environment's truth does.
+
+    ``fast_forward``: with the noise-free geometric mapper (a still frame maps to the same state
+    and memory), a field that is ``resting`` ends its action at once with the primitives it would
+    have stood through (``action_ends``: the action cap or the attempt cap), instead of stepping
+    them: the same results (tests/test_vector_env.py), and stop-stop before a resting ball is
+    about 2 in 5 primitives of random play. ``skipped`` counts those primitives."""
+
+    def __init__(self, fields: SoloFields, mapping, params: Params, truth=None):
+        self.fields, self.mapping, self.truth, self.ap = fields, mapping, truth, params.actions
+        n = fields.n
+        self.state = np.zeros(n, dtype=np.int64)
+        self.attempt_primitives = np.zeros(n, dtype=np.int64)
+        self.fast_forward = truth is None and not fields.robot.eccentric_turn
+        self.skipped = 0
+
+    def place(self, idx):
+        """New attempts on fields idx (already placed); their (states, true states)."""
+        states = self.state[idx] = self.mapping.start(idx)
+        self.attempt_primitives[idx] = 0
+        true = states if self.truth is None else self.truth.reset_and_map(self.fields, idx)
+        return states, true
+
+    def run(self, idx: np.ndarray, actions: np.ndarray):
+        """(next_state, true_state, outcome, truncated, primitives) of each field of idx, in idx order."""
+        k = len(idx)
+        self.fields.begin(idx, actions)
+        next_state, true_state, prims = (np.zeros(k, dtype=np.int64) for _ in range(3))
+        outcome, truncated = np.zeros(k, dtype=np.int8), np.zeros(k, dtype=bool)
+        # the fields in flight: index, place in idx, start state, primitives of the action and attempt
+        live = [idx, np.arange(k), self.state[idx], np.zeros(k, dtype=np.int64), self.attempt_primitives[idx]]
+        truth, ap = self.truth, self.ap
+        while len(live[0]):
+            if self.fast_forward:
+                rest = self.fields.resting(live[0])
+                if rest.any():  # the rest of the action is still frames: stand through them at once
+                    _, j, start, done, attempt = (a[rest] for a in live)
+                    left = np.minimum(ap.max_primitives_per_action - done, ap.max_primitives_per_attempt - attempt)
+                    self.skipped += int(left.sum())
+                    next_state[j] = true_state[j] = start
+                    prims[j] = done + left
+                    truncated[j] = attempt + left >= ap.max_primitives_per_attempt
+                    live = [a[~rest] for a in live]
+                    if not len(live[0]):
+                        break
+            fields, _, start, done, attempt = live
+            out = self.fields.drive(fields)
+            done += 1
+            attempt += 1
+            new = self.mapping.map(fields)
+            true = new if truth is None else truth.map(self.fields, fields)
+            ended, trunc = action_ends(new, start, out, done, attempt, ap.max_primitives_per_attempt,
+                                       ap.max_primitives_per_action)
+            if ended.any():
+                j = live[1][ended]
+                next_state[j], true_state[j], prims[j] = new[ended], true[ended], done[ended]
+                outcome[j], truncated[j] = out[ended], trunc[ended]
+                live = [a[~ended] for a in live]
+        self.state[idx] = next_state
+        self.attempt_primitives[idx] += prims
+        return next_state, true_state, outcome, truncated, prims
