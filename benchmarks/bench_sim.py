@@ -18,7 +18,8 @@ as ``key value`` lines:
   primitive stepped;
 * ``pymunk_ceiling_n1024_primitives_per_s``: pymunk's own batched ceiling for 1024 fields
   (``World.drive`` at constant velocities: physics and batch I/O only), and
-  ``vector_env_pymunk_ratio``.
+  ``vector_env_pymunk_ratio``; ``bench_sim_pymunk_ratio``: the training fields' own figure (mapper
+  and action rule included) against it.
 """
 from __future__ import annotations
 
@@ -137,6 +138,7 @@ def main() -> None:
     print(f"vector_env_stepped_ratio {vector['stepped'] / vector['base']:.3f}")
     print(f"pymunk_ceiling_n{n}_primitives_per_s {vector['pymunk']:.0f}")
     print(f"vector_env_pymunk_ratio {vector['fast'] / vector['pymunk']:.3f}", flush=True)
+    print(f"bench_sim_pymunk_ratio fields={n} {vector['base'] / vector['pymunk']:.3f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -17,15 +17,19 @@ import sys
 
 
 def register(sub) -> None:
+    from core.learning.lem import CURRICULA
+
+    from ..settings import MODES
+
     p = sub.add_parser("serve", help="train in the background and serve the dashboard (3-D scene, API)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8000, help="dashboard and API port (0: any free port)")
     p.add_argument("--viser-port", type=int, default=8080, help="viser 3-D scene port (0: any free port)")
-    p.add_argument("--mode", choices=["fast", "watch"], default=None,
+    p.add_argument("--mode", choices=list(MODES), default=None,
                    help="fast (default): all fields at full speed; watch: one field in real time (30 Hz)")
     p.add_argument("--fields", type=int, default=None, help="fields side by side in fast mode (default: as lemsoccer train)")
     p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--curriculum", choices=["lem-goal-size", "lem-ball-position", "none"], default=None)
+    p.add_argument("--curriculum", choices=list(CURRICULA), default=None)
     p.add_argument("--paused", action="store_true",
                    help="wait for start (the default now: a run waits at its step until start is pressed)")
     p.add_argument("--autostart", action="store_true",
