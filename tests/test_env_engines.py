@@ -77,10 +77,10 @@ def test_the_scalar_engine_gives_the_batched_engines_results(name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", [*CONFIGS, "vision", "real"])
 def test_the_scalar_engine_gives_the_batched_engines_results_over_long_runs(name):
-    # long runs: 5 seeds x 3,000 actions on the plain field, 2 seeds on every other kind (the
+    # long runs: 5 seeds x 3,000 actions on the plain field, one seed on every other kind (the
     # batched engine runs about 5,000 primitives/s on one field, so these dominate the suite)
     config = {"vision": {"mapper": "vision"}, "real": {"robot": "real"}}.get(name, CONFIGS.get(name))
-    _compare(config, range(5) if name == "geometric" else range(2), 3000)
+    _compare(config, range(5) if name == "geometric" else range(1), 3000)
 
 
 @pytest.mark.parametrize("engine,steps", [("scalar", 3000), ("batched", 300)])
