@@ -61,16 +61,26 @@ def start_serve(fields: int, run_dir: str, env=None):
     proc = subprocess.Popen(lemsoccer("serve", "--autostart", "--port", "0", "--viser-port", "0", "--fields", str(fields),
                                       "--run-dir", run_dir),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    deadline = time.time() + 60
+    dashboard, viser_url = serve_urls(proc, [], 60)
+    return proc, dashboard, viser_url
+
+
+def serve_urls(proc, lines: list, seconds: float) -> tuple[str, str]:
+    """The dashboard's and the viser scene's addresses from serve's first lines (serve
+    prints the dashboard first, then the viser scene); its output is drained afterwards."""
+    deadline = time.time() + seconds
+    dashboard = None
     for line in proc.stdout:
-        m = re.search(r"dashboard (http://\S+/) .*viser scene (http://\S+/)\)", line)
-        if m:
-            threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()  # keep draining
-            return proc, m.group(1), m.group(2)
+        lines.append(line)
+        dashboard = dashboard or (re.search(r"dashboard (http://\S+/)", line) or [None, None])[1]
+        viser = re.search(r"viser scene (http://\S+/)", line)
+        if dashboard and viser:
+            threading.Thread(target=lambda: [lines.append(rest) for rest in proc.stdout], daemon=True).start()
+            return dashboard, viser.group(1)
         if time.time() > deadline:
             break
     proc.kill()
-    raise RuntimeError("serve did not print its URLs")
+    raise RuntimeError("serve did not print its URLs:\n" + "".join(lines[-20:]))
 
 
 def camera_hello() -> bytes:

@@ -39,7 +39,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import re
 import resource
 import shutil
 import subprocess
@@ -49,7 +48,7 @@ import threading
 import time
 
 import httpx
-from bench_serve import camera_hello, lemsoccer, pct, stop_serve  # the same directory
+from bench_serve import camera_hello, lemsoccer, pct, serve_urls, stop_serve  # the same directory
 
 HOST = "127.0.0.1"  # loopback only: this never binds or connects anywhere else
 
@@ -61,20 +60,8 @@ def start_serve(fields: int, run_dir: str, cpus: set[int] | None = None):
                                       str(fields), "--run-dir", run_dir), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, preexec_fn=pin)
     lines: list[str] = []
-    deadline = time.time() + 90
-    for line in proc.stdout:
-        lines.append(line)
-        m = re.search(r"dashboard (http://\S+/) .*viser scene (http://\S+/)\)", line)
-        if m:
-            def drain():
-                for rest in proc.stdout:
-                    lines.append(rest)
-            threading.Thread(target=drain, daemon=True).start()
-            return proc, m.group(1), m.group(2), lines
-        if time.time() > deadline:
-            break
-    proc.kill()
-    raise RuntimeError("serve did not print its URLs:\n" + "".join(lines[-20:]))
+    url, viser_url = serve_urls(proc, lines, 90)
+    return proc, url, viser_url, lines
 
 
 def rss_mb(pid: int) -> float:
