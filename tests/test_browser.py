@@ -3,72 +3,29 @@ in headless Chromium (Debian's, software WebGL). It shows the 3-D scene (a canva
 the viser iframe, its panel minimised out of the field's way) and the camera image; pause and step move the tick by exactly one; a
 setting changes through the form; the Q-table downloads and loads with numpy; a
 screenshot mid-training is taken (into the test's folder, or to the path in
-LEMSOCCER_SCREENSHOT, e.g. docs/dashboard.png to refresh the README's); Ctrl-C stops
+LEMSOCCER_SCREENSHOT, e.g. /tmp/dashboard.png; the docs screenshots come from scripts/screenshots.py); Ctrl-C stops
 everything cleanly. serve runs in a folder of its own, so no earlier run is resumed."""
 from __future__ import annotations
 
-import importlib.util
 import os
-import re
 import signal
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from browser_support import BROWSER_ARGS, BROWSER_MARKS, CHROMIUM, api, start_serve
 
-CHROMIUM = Path("/usr/bin/chromium")
-ROOT = Path(__file__).resolve().parents[1]
-
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium "
-                                                     "(apt-get install chromium)"),
-    pytest.mark.skipif(importlib.util.find_spec("playwright") is None,
-                       reason="needs the playwright Python package (pip install playwright; "
-                              "no browser download: the test uses /usr/bin/chromium)"),
-]
-
-BROWSER_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking",
-                "--disable-component-update", "--disable-sync", "--no-first-run"]
+pytestmark = BROWSER_MARKS
 
 
 @pytest.fixture(scope="module")
 def serve(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("serve-run")
-    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", "0", "--viser-port", "0",
-                             "--fields", "1024", "--run-dir", str(run_dir), "--autostart"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
-    lines: list[str] = []
-    url = None
-    deadline = time.time() + 60
-    for line in proc.stdout:
-        lines.append(line)
-        m = re.search(r"dashboard (http://\S+/)", line)
-        if m:
-            url = m.group(1)
-            break
-        if time.time() > deadline:
-            break
-    if url is None:
-        proc.kill()
-        pytest.fail("serve did not start:\n" + "".join(lines))
-    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
-    reader.start()
+    url, proc, lines = start_serve(run_dir, 1024)
     yield url, proc, lines
     if proc.poll() is None:
         proc.kill()
-
-
-def api(url: str, path: str, method: str = "GET", **kw):
-    import httpx
-
-    r = httpx.request(method, url + path.lstrip("/"), timeout=30, **kw)
-    r.raise_for_status()
-    return r
 
 
 def test_dashboard_end_to_end(serve, tmp_path):

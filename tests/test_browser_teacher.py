@@ -8,71 +8,30 @@ host; at 1280 x 720 viser's panel leaves the field clear and the whole field is 
 at 800 px the status stays in view."""
 from __future__ import annotations
 
-import importlib.util
 import io
 import re
 import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 from urllib.parse import urlsplit
 
 import numpy as np
 import pytest
+from browser_support import BROWSER_ARGS, BROWSER_MARKS, CHROMIUM, api, start_serve
 
-CHROMIUM = Path("/usr/bin/chromium")
-ROOT = Path(__file__).resolve().parents[1]
-
-pytestmark = [
-    pytest.mark.browser,
-    pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium "
-                                                     "(apt-get install chromium)"),
-    pytest.mark.skipif(importlib.util.find_spec("playwright") is None,
-                       reason="needs the playwright Python package (no browser download: the test uses "
-                              "/usr/bin/chromium)"),
-]
-
-BROWSER_ARGS = ["--no-sandbox", "--enable-unsafe-swiftshader", "--disable-background-networking",
-                "--disable-component-update", "--disable-sync", "--no-first-run"]
+pytestmark = BROWSER_MARKS
 
 
 @pytest.fixture(scope="module")
 def serve(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("teacher-run")
-    proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", "0", "--viser-port", "0",
-                             "--fields", "256", "--run-dir", str(run_dir), "--autostart"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    url = None
-    deadline = time.time() + 60
-    for line in proc.stdout:
-        lines.append(line)
-        m = re.search(r"dashboard (http://\S+/)\s+<- open this", line)  # the last line: everything is up
-        if m:
-            url = m.group(1)
-            break
-        if time.time() > deadline:
-            break
-    if url is None:
-        proc.kill()
-        pytest.fail("serve did not start:\n" + "".join(lines))
-    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
-    reader.start()
+    url, proc, lines = start_serve(run_dir, 256, r"dashboard (http://\S+/)\s+<- open this")  # the last line: everything is up
     yield url, run_dir, lines
     proc.terminate()
     try:
         proc.wait(20)
     except subprocess.TimeoutExpired:
         proc.kill()
-
-
-def api(url: str, path: str, method: str = "GET", **kw):
-    import httpx
-
-    r = httpx.request(method, url + path.lstrip("/"), timeout=30, **kw)
-    r.raise_for_status()
-    return r
 
 
 @pytest.fixture(scope="module")
