@@ -138,20 +138,27 @@ def run_table1(args) -> int:
     return 0
 
 
-def _run_figure(args, figure: str) -> int:
-    from core.experiments import figures as L
-
-    steps = 12_000_000 if args.steps is None else args.steps
+def _runs_progress(args, what: str):
+    """progress(name, trainer) for experiments that train several named runs: a line on stderr
+    every million steps of each run (nothing with --quiet)."""
     last = {}
 
     def progress(name, trainer):
         if not args.quiet and trainer.primitives - last.get(name, 0) >= 1_000_000:
             last[name] = trainer.primitives
-            sys.stderr.write(f"\r  {figure} {name}: {trainer.primitives:>12,} / {steps:,} steps, "
+            sys.stderr.write(f"\r  {what} {name}: {trainer.primitives:>12,} / {trainer.config.steps:,} steps, "
                              f"stage {trainer.curriculum.stage}  ")
             sys.stderr.flush()
 
-    res = L.run_figure(figure, steps=steps, seed=args.seed, workers=args.workers, out=args.out, progress=progress)
+    return progress
+
+
+def _run_figure(args, figure: str) -> int:
+    from core.experiments import figures as L
+
+    steps = 12_000_000 if args.steps is None else args.steps
+    res = L.run_figure(figure, steps=steps, seed=args.seed, workers=args.workers, out=args.out,
+                       progress=_runs_progress(args, figure))
     if not args.quiet:
         sys.stderr.write("\n")
     print(L.table(figure, res))
@@ -173,16 +180,8 @@ def run_fig9(args) -> int:
 def run_deviation(args) -> int:
     from core.experiments.deviation import RUNS, comparison_text, deviation, rows_text
 
-    last = {}
-
-    def progress(name, trainer):
-        if not args.quiet and trainer.primitives - last.get(name, 0) >= 1_000_000:
-            last[name] = trainer.primitives
-            sys.stderr.write(f"\r  deviation {name}: {trainer.primitives:>12,} / {trainer.config.steps:,} steps, "
-                             f"stage {trainer.curriculum.stage}  ")
-            sys.stderr.flush()
-
-    res = deviation(_episodes(args, 1000), args.seed, args.starts, args.steps, out=args.out, progress=progress,
+    res = deviation(_episodes(args, 1000), args.seed, args.starts, args.steps, out=args.out,
+                    progress=_runs_progress(args, "deviation"),
                     workers=args.workers)
     if not args.quiet:
         sys.stderr.write("\n")

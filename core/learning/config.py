@@ -52,16 +52,10 @@ class TrainConfig:
     "state-change (paper 4.2: a primitive repeats until the state changes) or primitive (one 33 ms primitive per action, Eqn 3 per primitive: Fig 3's deviation problem)."
 
     def validate(self) -> "TrainConfig":
-        if self.curriculum not in CURRICULA:
-            raise ValueError(f"curriculum must be one of {', '.join(CURRICULA)}")
-        if self.mapper not in MAPPERS:
-            raise ValueError(f"mapper must be one of {', '.join(MAPPERS)}")
-        if self.robot not in ROBOTS:
-            raise ValueError(f"robot must be one of {', '.join(ROBOTS)}")
-        if self.actions not in ACTION_MODES:
-            raise ValueError(f"actions must be one of {', '.join(ACTION_MODES)}")
-        if self.noise not in NOISES:
-            raise ValueError(f"noise must be one of {', '.join(NOISES)}")
+        for name, choices in (("curriculum", CURRICULA), ("mapper", MAPPERS), ("robot", ROBOTS),
+                              ("actions", ACTION_MODES), ("noise", NOISES)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{name} must be one of {', '.join(choices)}")
         if not 0.0 < self.alpha <= 1.0:
             raise ValueError("alpha must be in (0, 1]")
         if not 0.0 < self.gamma < 1.0:
