@@ -24,7 +24,7 @@ from pymunk._chipmunk_cffi import ffi, lib
 from core.learning.runner import action_ends
 from core.params import Params
 from core.sim.robot import RobotModel
-from core.sim.world import OUT, World
+from core.sim.world import World, ball_after_step, outcome_codes
 from core.spaces.actions import LEFT_COMMAND, RIGHT_COMMAND
 
 _SET = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
@@ -158,28 +158,16 @@ class SoloFields:
         self.robot_xy[idx] = robot_xy
         self.robot_theta[idx] = data[:, rr, self._ang]
         self.ball_xy[idx] = ball_xy
-        ball_v = data[:, br, self._vel:self._vel + 2] * p.ball_friction  # paper 6.1: x0.8 per step
-        speed2 = ball_v[:, 0] * ball_v[:, 0]
-        speed2 += ball_v[:, 1] * ball_v[:, 1]
-        ball_v = np.where((speed2 < p.ball_stop_speed ** 2)[:, None], 0.0, ball_v)
+        turn = None
         if self.robot.eccentric_turn:  # each field's generator, one draw per primitive as World(1)
             sd, rngs = self.robot.eccentric_turn, self.rngs
             turn = np.array([rngs[i].normal(0.0, sd, 1)[0] for i in idx.tolist()])
-            c, s = np.cos(turn), np.sin(turn)
-            vx, vy = ball_v[:, 0], ball_v[:, 1]
-            ball_v = np.stack([c * vx - s * vy, s * vx + c * vy], axis=1)
+        vel = data[:, br, self._vel:self._vel + 2]
+        ball_v = np.stack(ball_after_step(vel[:, 0], vel[:, 1], p, turn), axis=1)
         self.ball_v[idx] = ball_v
         apart = np.logical_or.reduce(np.abs(ball_xy - robot_xy) > self._apart_at, axis=1)
         self.apart[idx] = np.where(apart, self.apart[idx] + 1, 0)
-        # World.outcomes: out when the robot centre or the ball is beyond a line, goal between the posts
-        h = p.half
-        out = np.logical_or.reduce(np.abs(robot_xy) > h, axis=1)
-        out |= np.logical_or.reduce(np.abs(ball_xy) > h, axis=1)
-        goal = ball_xy[:, 1] > h
-        goal &= np.abs(ball_xy[:, 0]) <= p.goal_width / 2.0
-        code = out.view(np.int8) * np.int8(OUT)
-        code -= goal.view(np.int8)
-        return code
+        return outcome_codes(np.concatenate([robot_xy.T, ball_xy.T]), p)
 
 
 class BatchMapping:

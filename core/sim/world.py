@@ -44,6 +44,37 @@ def wheel_velocities(left, right, p: FieldParams, robot: RobotModel):
     return 0.5 * (vr + vl), (vr - vl) / p.wheel_base
 
 
+def ball_after_step(vx, vy, p: FieldParams, turn=None):
+    """Paper 6.1: the ball's velocity after a step, times ``ball_friction`` ('viscous
+    friction') and stopped below ``ball_stop_speed`` (a speed times 0.8 each step would decay
+    into subnormal floats, which slow arithmetic); an eccentric ball (core.sim.robot) then
+    turns by ``turn`` rad. Arrays of fields; the scalar Field writes the same rule for one."""
+    vx = vx * p.ball_friction
+    vy = vy * p.ball_friction
+    speed2 = vx * vx
+    speed2 += vy * vy
+    stop = speed2 < p.ball_stop_speed ** 2
+    vx, vy = np.where(stop, 0.0, vx), np.where(stop, 0.0, vy)
+    if turn is not None:
+        c, s = np.cos(turn), np.sin(turn)
+        vx, vy = c * vx - s * vy, s * vx + c * vy
+    return vx, vy
+
+
+def outcome_codes(rows: np.ndarray, p: FieldParams) -> np.ndarray:
+    """Outcome code per field from rows (4, n) = robot x, robot y, ball x, ball y: out when the
+    robot centre or the ball is beyond a line, a goal when the ball crosses the goal line
+    between the posts (a goal is out too: GOAL = 2 OUT - 1), NONE elsewhere."""
+    h = p.half
+    dist = np.abs(rows)
+    out = np.logical_or.reduce(dist > h, axis=0)
+    goal = rows[3] > h
+    goal &= dist[2] <= p.goal_width / 2.0
+    code = out.view(np.int8) * np.int8(OUT)
+    code -= goal.view(np.int8)
+    return code
+
+
 def outcome_of(robot_x: float, robot_y: float, ball_x: float, ball_y: float, half: float, goal_half: float) -> int:
     """``World.outcomes`` of one field in scalar Python (core.sim.field), with ``half`` =
     ``FieldParams.half`` and ``goal_half`` = ``FieldParams.goal_width / 2``: GOAL where the
@@ -232,30 +263,10 @@ class World:
         self._set_poses(rows)
         self.robot_theta = data[rr, self._get_ang].copy()
         self._heading = None
-        ball_v = np.empty((2, self.n))
-        np.multiply(data[br, vel], p.ball_friction, out=ball_v[0])  # paper 6.1: x0.8 per step
-        np.multiply(data[br, vel + 1], p.ball_friction, out=ball_v[1])
-        speed2 = ball_v[0] * ball_v[0]
-        speed2 += ball_v[1] * ball_v[1]
-        ball_v = np.where(speed2 < p.ball_stop_speed ** 2, 0.0, ball_v)  # a speed times 0.8 each step would decay into subnormal floats, which slow arithmetic
-        if self.robot.eccentric_turn:  # the off-centre ball turns a random angle as it rolls
-            turn = self.rng.normal(0.0, self.robot.eccentric_turn, self.n)
-            c, s = np.cos(turn), np.sin(turn)
-            ball_v = np.stack([c * ball_v[0] - s * ball_v[1], s * ball_v[0] + c * ball_v[1]])
-        self.ball_v = ball_v.T
+        turn = self.rng.normal(0.0, self.robot.eccentric_turn, self.n) if self.robot.eccentric_turn else None
+        self.ball_v = np.stack(ball_after_step(data[br, vel], data[br, vel + 1], p, turn)).T
         self.steps += 1
         return self.outcomes()
 
     def outcomes(self) -> np.ndarray:
-        p = self.p
-        h = p.half
-        dist = np.abs(self._rows)  # |robot x|, |robot y|, |ball x|, |ball y|
-        # out: the robot centre or the ball beyond a line; a goal is out through the goal
-        # line between the posts
-        out = np.logical_or.reduce(dist > h, axis=0)
-        goal = self._rows[3] > h
-        goal &= dist[2] <= p.goal_width / 2.0
-        # GOAL = 2 OUT - 1 where goal (a goal is out too), OUT where only out, NONE elsewhere
-        code = out.view(np.int8) * np.int8(OUT)
-        code -= goal.view(np.int8)
-        return code
+        return outcome_codes(self._rows, self.p)
