@@ -1,15 +1,13 @@
 """The Gymnasium environment ``LemSoccer-v0``: one field of paper Section 6.1."""
 from __future__ import annotations
 
-import math
-
 import gymnasium as gym
 from gymnasium import spaces
 
 from core.learning.onefield import make_engine
 from core.params import Params
 from core.sim.robot import robot_model
-from core.sim.starts import sample_anywhere
+from core.sim.starts import check_placement, sample_anywhere
 from core.sim.topview import draw_field
 from core.sim.world import OUTCOME_NAMES
 from core.spaces import states as S
@@ -123,22 +121,7 @@ class LemSoccerEnv(gym.Env):
             raise ValueError("'robot' is (x, y, theta) and 'ball' is (x, y), numbers") from None
         if len(robot) != 3 or len(ball) != 2:
             raise ValueError("'robot' is (x, y, theta) and 'ball' is (x, y)")
-        if not all(math.isfinite(v) for v in robot + ball):
-            raise ValueError(f"robot {robot} and ball {ball} must be finite numbers")
-        fp = self.params.field
-        h = fp.half
-        for what, (x, y) in (("robot", robot[:2]), ("ball", ball)):
-            if max(abs(x), abs(y)) > h:
-                raise ValueError(f"{what} ({x}, {y}) is outside the field: |x|, |y| <= {h}")
-        # the ball's disc against the robot's box (length along the heading)
-        dx, dy = ball[0] - robot[0], ball[1] - robot[1]
-        c, s = math.cos(robot[2]), math.sin(robot[2])
-        along, across = dx * c + dy * s, dy * c - dx * s
-        hl, hw = fp.robot_length / 2.0, fp.robot_width / 2.0
-        ox, oy = along - min(max(along, -hl), hl), across - min(max(across, -hw), hw)
-        if ox * ox + oy * oy < fp.ball_radius ** 2:
-            raise ValueError(f"ball ({ball[0]}, {ball[1]}) overlaps the robot's box at {robot}")
-        return robot, ball
+        return check_placement(robot, ball, self.params)
 
     def step(self, action):
         if not (type(action) is int and 0 <= action < N_ACTIONS) and not self.action_space.contains(action):

@@ -13,9 +13,34 @@
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from core.params import Params
+
+
+def check_placement(robot, ball, params: Params | None = None):
+    """A placement someone asked for (the env's ``reset(options=)``, the dashboard's drag on
+    the top view): ``robot`` (x, y, theta) and ``ball`` (x, y) as floats, or ValueError
+    naming what is impossible (not finite, outside the field, the ball inside the robot)."""
+    robot, ball = tuple(float(v) for v in robot), tuple(float(v) for v in ball)
+    if not all(math.isfinite(v) for v in robot + ball):
+        raise ValueError(f"robot {robot} and ball {ball} must be finite numbers")
+    fp = (params or Params()).field
+    h = fp.half
+    for what, (x, y) in (("robot", robot[:2]), ("ball", ball)):
+        if max(abs(x), abs(y)) > h:
+            raise ValueError(f"{what} ({x}, {y}) is outside the field: |x|, |y| <= {h}")
+    # the ball's disc against the robot's box (length along the heading)
+    dx, dy = ball[0] - robot[0], ball[1] - robot[1]
+    c, s = math.cos(robot[2]), math.sin(robot[2])
+    along, across = dx * c + dy * s, dy * c - dx * s
+    hl, hw = fp.robot_length / 2.0, fp.robot_width / 2.0
+    ox, oy = along - min(max(along, -hl), hl), across - min(max(across, -hw), hw)
+    if ox * ox + oy * oy < fp.ball_radius ** 2:
+        raise ValueError(f"ball ({ball[0]}, {ball[1]}) overlaps the robot's box at {robot}")
+    return robot, ball
 
 
 def sample_anywhere(rng: np.random.Generator, n: int, params: Params | None = None):
