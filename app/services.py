@@ -97,6 +97,25 @@ def waiting_note(session) -> str:
             "press start to continue")
 
 
+TRAIL_EVERY = 2
+"chosen: a trajectory's points are every 2nd primitive (66 ms): smooth on the page, a tenth of the bytes."
+
+
+def trail_json(trail: dict, outcome: int) -> dict:
+    """One recorded attempt as the page draws it: robot and ball paths (m, 3 decimals) and how it ended."""
+    from core.experiments.evaluate import TIMEOUT
+    from core.sim.world import OUTCOME_NAMES
+
+    def path(xy):
+        pts = xy[::TRAIL_EVERY]
+        if len(xy) and (len(xy) - 1) % TRAIL_EVERY:
+            pts = list(pts) + [xy[-1]]
+        return [[round(float(x), 3), round(float(y), 3)] for x, y in pts]
+
+    name = "timeout" if outcome == TIMEOUT else OUTCOME_NAMES[outcome]
+    return {"robot": path(trail["robot"]), "ball": path(trail["ball"]), "outcome": name}
+
+
 EVAL_HISTORY = 20
 "chosen: finished evaluations kept for the page's table."
 
@@ -128,16 +147,31 @@ class EvaluationJob:
         self.finished: float | None = None
         self.history: list[dict] = []
 
-    def start(self, controller: str, episodes: int, seed: int = 0, starts: str = "paper") -> dict:
-        """Begin an evaluation; ValueError if one is running or the controller cannot be built."""
+    def start(self, controller: str, episodes: int, seed: int = 0, starts: str = "paper", table: str = "learner",
+              robot: str | None = None, trajectories: int = 0, label: str | None = None) -> dict:
+        """Begin an evaluation; ValueError if one is running or the controller cannot be built.
+        ``table``: whose Q-table ``learned`` follows, the learner's or a lesson comparison run's
+        (by its label); ``robot``: a robot preset (None: the run's); ``trajectories``: the first
+        attempts whose paths come back with the result (for the lesson panel's top view)."""
         from core.experiments.controllers import make_controller
 
         snap = self.worker.snapshot
         settings = snap.settings
-        q = snap.learner_table.copy()
+        if table == "learner":
+            q = snap.learner_table.copy()
+        else:
+            found = [c for c in snap.comparisons if c.label == table]
+            if not found:
+                names = ", ".join(["learner"] + [c.label for c in snap.comparisons])
+                raise ValueError(f"no table {table!r}: the tables are {names}")
+            if controller != "learned":
+                raise ValueError("a comparison run's table is evaluated with controller 'learned'")
+            q = found[0].q.copy()
         ctrl = make_controller(controller, self.params, qtable=q if controller == "learned" else None)
         request = {"controller": controller, "episodes": int(episodes), "seed": int(seed), "starts": starts,
-                   "mapper": settings["mapper"], "noise": settings["noise"], "robot": settings["robot"],
+                   "mapper": settings["mapper"], "noise": settings["noise"], "robot": robot or settings["robot"],
+                   "actions": settings["actions"], "table": table, "label": label or controller,
+                   "trajectories": int(trajectories),
                    "at_steps": snap.learner["steps"], "at_updates": snap.learner["updates"],
                    "stage": snap.learner["stage"], "stages": snap.learner["stages"],
                    "curriculum": settings["curriculum"]}
@@ -155,11 +189,14 @@ class EvaluationJob:
         from core.experiments.evaluate import evaluate
 
         try:
+            k = min(request["trajectories"], request["episodes"])
             res = evaluate(ctrl, episodes=request["episodes"], seed=request["seed"], starts=request["starts"],
                            mapper=request["mapper"], noise=request["noise"], robot=request["robot"],
-                           params=self.params)
-            summary = {k: _clean(v) for k, v in res.summary().items()}
-            summary.update({k: request[k] for k in ("at_steps", "at_updates", "stage", "stages", "curriculum")})
+                           actions=request["actions"], params=self.params, record=range(k))
+            summary = {key: _clean(v) for key, v in res.summary().items()}
+            summary.update({key: request[key] for key in ("at_steps", "at_updates", "stage", "stages", "curriculum",
+                                                          "table", "label", "robot")})
+            summary["trails"] = [trail_json(res.trails[i], int(res.outcome[i])) for i in range(k)]
             with self._lock:
                 self.result, self.status = summary, "done"
                 self.history = (self.history + [summary])[-EVAL_HISTORY:]

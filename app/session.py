@@ -27,10 +27,11 @@ from core.learning.training import Trainer
 from core.params import Params
 from core.perception.factory import make_mapper
 from core.sim.robot import robot_model
-from core.sim.starts import sample_anywhere
+from core.sim.starts import check_placement, sample_anywhere
 from core.sim.world import GOAL, NONE, OUT, World
 from core.spaces.actions import LEFT_COMMAND, RIGHT_COMMAND
 
+from .comparisons import ComparisonRun, build_runs
 from .settings import CONFIG_SETTINGS, TrainSettings
 
 LAYOUT = ("fields", "mode")
@@ -209,6 +210,8 @@ class Session:
         self.tick = 0  # time steps (33 ms frames) of the driver shown; one per step()
         self.trail: deque[tuple[float, float]] = deque(maxlen=TRAIL_LENGTH)
         self._attempt_prims = 0
+        self.lesson = None  # the lesson in progress (app/lessons.py Lesson), if any
+        self.comparisons: list[ComparisonRun] = []  # its comparison runs, trained alongside in fast mode
         self._build_player()
 
     # ------------------------------------------------------------ who drives
@@ -236,6 +239,9 @@ class Session:
     def step(self):
         d = self.driver
         end = d.step()
+        if d is self.trainer and self.settings.mode == "fast":
+            for c in self.comparisons:  # the same primitive budget as the learner's, step by step
+                c.trainer.step()
         self.tick += 1
         prims = int(d.runner.attempt_primitives[0])
         if prims < self._attempt_prims:  # field 0 began a new attempt: a new trail
@@ -272,9 +278,41 @@ class Session:
 
     # -------------------------------------------------------------- settings
     def reset(self) -> None:
-        """A new experiment from the current settings: fresh Q-table, stage 1."""
+        """A new experiment from the current settings: fresh Q-table, stage 1 (and fresh
+        comparison runs, if a lesson has them)."""
+        comparisons = build_runs(self.lesson, self.settings, self.params)
         self.trainer = Trainer(train_config(self.settings), self.params)
+        self.comparisons = comparisons
         self._build_player()
+
+    def start_lesson(self, lesson) -> None:
+        """Load ``lesson``: its settings over the defaults, a fresh run and its comparison runs.
+        Everything is built before anything is replaced (a failure changes nothing)."""
+        settings = lesson.train_settings()
+        trainer = Trainer(train_config(settings), self.params)
+        comparisons = build_runs(lesson, settings, self.params)
+        old = (self.settings, self.trainer, self.player, self.lesson, self.comparisons)
+        self.settings, self.trainer, self.lesson, self.comparisons = settings, trainer, lesson, comparisons
+        try:
+            self._build_player()
+        except Exception:
+            self.settings, self.trainer, self.player, self.lesson, self.comparisons = old
+            raise
+
+    def end_lesson(self) -> list[ComparisonRun]:
+        """No lesson any more; the settings and the run stay. Returns the comparison runs it drops."""
+        dropped, self.comparisons, self.lesson = self.comparisons, [], None
+        return dropped
+
+    def place(self, robot, ball) -> None:
+        """Put field 0's robot at ``robot`` (x, y, theta) and the ball at ``ball`` (x, y) and
+        begin an attempt there (watch mode with a fixed policy). ValueError says why not."""
+        if self.player is None:
+            raise ValueError("placing works in watch mode with a fixed policy (greedy, uploaded, servo1, servo2, "
+                             "fuzzy), not while the learner drives: set mode 'watch' and a policy")
+        robot, ball = check_placement(robot, ball, self.params)
+        self.player._new_attempt((np.array(robot[:2]), robot[2], np.array(ball)))
+        self.trail.clear()
 
     def apply(self, new: TrainSettings) -> list[str]:
         """Apply validated settings; everything is built before anything is replaced, so a
@@ -285,23 +323,30 @@ class Session:
             return []
         config = train_config(new)
         trainer = self.trainer
+        comparisons = self.comparisons
         if any(k in changed for k in EXPERIMENT):
             trainer = Trainer(config, self.params)
+            comparisons = build_runs(self.lesson, new, self.params)
         elif any(k in changed for k in LAYOUT) and config.fields != trainer.config.fields:
             trainer = Trainer(config, self.params)
             transplant(self.trainer, trainer)
+        if "fields" in changed and comparisons is self.comparisons and comparisons:
+            comparisons = build_runs(self.lesson, new, self.params)  # the learner's field count, what they learned
+            for old_run, new_run in zip(self.comparisons, comparisons):
+                transplant(old_run.trainer, new_run.trainer)
         keep_trainer = trainer is self.trainer
         if keep_trainer and any(k in changed for k in LIVE):
             trainer_config = dataclasses.replace(trainer.config, alpha=new.alpha, gamma=new.gamma, dt=new.dt)
         else:
             trainer_config = None
-        player_was = self.player
+        player_was, comparisons_were = self.player, self.comparisons
         self.settings, previous_trainer, self.trainer = new, self.trainer, trainer
+        self.comparisons = comparisons
         try:
             if not keep_trainer or any(k in changed for k in ("policy", "mode")):
                 self._build_player()
         except Exception:
-            self.settings, self.trainer, self.player = old, previous_trainer, player_was
+            self.settings, self.trainer, self.player, self.comparisons = old, previous_trainer, player_was, comparisons_were
             raise
         if trainer_config is not None:
             self._apply_live(trainer_config)

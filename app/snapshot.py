@@ -63,6 +63,8 @@ class Snapshot:
     learner_q: np.ndarray | None = field(default=None, repr=False)  # the learner's table (None: it is ``q``)
     recent_n: int = 0              # attempts behind success_recent (the driver's window)
     extra: dict = field(default_factory=dict)  # the worker's own: watch_hz
+    lesson: object = None          # the lesson in progress (app/lessons.py Lesson), if any
+    comparisons: tuple = ()        # its comparison runs (app/comparisons.py ComparisonView)
 
     @property
     def learner_table(self) -> np.ndarray:
@@ -88,7 +90,8 @@ class Snapshot:
                 "robot_xy": [round(float(v), 4) for v in self.robot_xy], "robot_theta": round(self.robot_theta, 4),
                 "ball_xy": [round(float(v), 4) for v in self.ball_xy], "attempt_primitives": self.attempt_primitives,
             },
-            "settings": self.settings, "message": self.message, "time": self.wall_time, **self.extra,
+            "settings": self.settings, "message": self.message, "time": self.wall_time,
+            "lesson": None if self.lesson is None else self.lesson.id, **self.extra,
         }
 
     @cached_property
@@ -159,5 +162,34 @@ def take(session, version: int, run_state: str, steps_per_s: float, message: str
         attempt_primitives=int(r.attempt_primitives[0]), features=field0_features(r.mapper),
         trail=tuple(session.trail), metrics=t.metrics, metrics_n=len(t.metrics), message=message,
         learner_q=None if d is t or getattr(d, "q", None) is t.q else t.q.copy(), recent_n=recent_count(d),
-        extra=dict(extra or {}),
+        extra=dict(extra or {}), lesson=session.lesson, comparisons=comparison_views(session.comparisons),
     )
+
+
+@dataclass(frozen=True)
+class ComparisonView:
+    """What a snapshot keeps of one comparison run (read by the servers)."""
+
+    label: str
+    note: str
+    overrides: dict
+    learner: dict
+    q: np.ndarray = field(repr=False)
+    metrics: list = field(repr=False)
+    metrics_n: int = 0
+
+    def summary(self) -> dict:
+        return {"label": self.label, "note": self.note, "settings": self.overrides, "learner": self.learner}
+
+    def metric_rows(self) -> list[dict]:
+        return self.metrics[: self.metrics_n]
+
+
+def comparison_views(runs) -> tuple[ComparisonView, ...]:
+    out = []
+    for r in runs:
+        t = r.trainer
+        lr = learner_summary(t)
+        lr["sum_max_q"] = finite(lr["sum_max_q"])
+        out.append(ComparisonView(r.label, r.note, dict(r.overrides), lr, t.q.copy(), t.metrics, len(t.metrics)))
+    return tuple(out)

@@ -162,6 +162,7 @@ class TrainingWorker:
 
     def _cmd_reset(self) -> None:
         kept = self._keep_run("reset")
+        self._keep_comparisons("reset")
         self.session.reset()
         self.run_state = "idle"
         self._rate_mark = (time.perf_counter(), 0)
@@ -181,16 +182,67 @@ class TrainingWorker:
         old = self.session.settings
         new_experiment = [k for k in EXPERIMENT if getattr(old, k) != getattr(new, k)]
         kept = self._keep_run("changed " + ", ".join(new_experiment)) if new_experiment else None
+        kept_runs = self._keep_comparisons("changed " + ", ".join(new_experiment)) if new_experiment else []
         try:
             changed = self.session.apply(new)
         except (ValueError, ImportError) as exc:
-            if kept is not None:
-                self.runs.discard(kept["id"])  # the run it holds is still the current one
+            for k in [kept, *kept_runs]:
+                if k is not None:
+                    self.runs.discard(k["id"])  # the run it holds is still the current one
             raise Refused(str(exc)) from None
         if changed:
             self._rate_mark = (time.perf_counter(), self.session.driver.primitives)
             self._message = ("changed " + ", ".join(changed) + (": a new experiment at step 0" if new_experiment else "")
                              + _kept_note(kept))
+
+    def _cmd_lesson(self, lesson) -> None:
+        """Load a lesson (app/lessons.py): the run and its comparison runs are saved first."""
+        kept = self._keep_run(f"lesson {lesson.id} started")
+        kept_runs = self._keep_comparisons(f"lesson {lesson.id} started")
+        try:
+            self.session.start_lesson(lesson)
+        except (ValueError, ImportError) as exc:
+            for k in [kept, *kept_runs]:
+                if k is not None:
+                    self.runs.discard(k["id"])
+            raise Refused(str(exc)) from None
+        self.run_state = "idle"
+        self._rate_mark = (time.perf_counter(), 0)
+        extra = f" and {len(lesson.comparisons)} comparison run(s) beside it" if lesson.comparisons else ""
+        self._message = (f"lesson {lesson.id}: {lesson.title}: its settings are loaded{extra}; press start"
+                         + _kept_note(kept))
+
+    def _cmd_end_lesson(self) -> None:
+        if self.session.lesson is None:
+            raise Conflict("no lesson is in progress")
+        lesson = self.session.lesson
+        kept = self._keep_comparisons(f"lesson {lesson.id} ended")
+        self.session.end_lesson()
+        self._message = f"lesson {lesson.id} ended; the run goes on" + (
+            f"; its {len(kept)} comparison run(s) are saved (Saved runs)" if kept else "")
+
+    def _cmd_place(self, robot, ball) -> None:
+        try:
+            self.session.place(robot, ball)
+        except ValueError as exc:
+            raise (Conflict if "watch mode" in str(exc) else Refused)(str(exc)) from None
+        self._message = None
+
+    def _keep_comparisons(self, reason: str) -> list[dict]:
+        """Save the lesson's comparison runs before they are replaced (those worth keeping)."""
+        kept = []
+        base = self.session.settings.model_dump()
+        for c in self.session.comparisons:
+            if not self.runs.worth_keeping(c.trainer):
+                continue
+            try:
+                kept.append(self.runs.save(c.trainer, c.settings(base), f"{reason} ({c.describe()})"))
+            except OSError as exc:
+                for k in kept:
+                    self.runs.discard(k["id"])
+                raise Refused(f"could not save comparison run {c.label} first ({type(exc).__name__}: {exc}); "
+                              "nothing changed") from None
+        return kept
 
     def _cmd_qtable(self, q: np.ndarray) -> None:
         kept = self._keep_run("Q-table uploaded")
@@ -240,6 +292,11 @@ class TrainingWorker:
                 self._run_watch()
         self._drain()
         self._maybe_checkpoint(final=True)
+        if self.session.comparisons:  # a checkpoint holds the learner only: keep the comparison runs too
+            try:
+                self._keep_comparisons("server stopped")
+            except Refused as exc:
+                print(f"lemsoccer serve: {exc}", flush=True)
 
     def _maybe_checkpoint(self, final: bool = False) -> None:
         """Save a checkpoint if one is due (or on the way out, if anything changed). A

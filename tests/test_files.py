@@ -309,7 +309,7 @@ def wheel(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("wheel")
     src = tmp / "src"
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
-    for name in ("app", "core", "static"):
+    for name in ("app", "core", "static", "lessons"):
         shutil.copytree(ROOT / name, src / name, ignore=ignore)
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(ROOT / name, src / name)
@@ -327,6 +327,7 @@ def test_the_wheel_holds_the_dashboard_under_the_package(wheel):
     for asset in sorted(p.name for p in (src / "static").iterdir() if p.is_file()):
         assert f"app/static/{asset}" in names, asset
     assert "app/static/index.html" in names
+    assert "app/lessondata/2-deviation.json" in names and not any(n.startswith("lessons/") for n in names)
     assert not [n for n in names if n.startswith("static/")], names  # nothing at site-packages/static
     tops = {n.split("/")[0] for n in names} - {"app", "core"}
     assert len(tops) == 1 and tops.pop().endswith(".dist-info"), names
@@ -364,8 +365,11 @@ def test_an_installed_wheel_finds_and_serves_its_page(wheel, tmp_path):
         "s = Services(ServeSettings(viser=False, autostart=False), TrainSettings(fields=4))\n"
         "with TestClient(create_app(services=s)) as c:\n"
         "    page, js = c.get('/'), c.get('/static/dashboard.js')\n"
+        "    lessons = c.get('/api/lessons').json()['lessons']\n"
+        "import app.lessons\n"
         "print(json.dumps({'app': app.__file__, 'static': str(pages.STATIC_DIR), 'page': page.status_code,\n"
-        "                  'html': page.text, 'js': js.status_code}))\n"
+        "                  'html': page.text, 'js': js.status_code, 'lessons': [x['id'] for x in lessons],\n"
+        "                  'lesson_folder': str(app.lessons.lesson_folder())}))\n"
     )
     outside = tmp_path / "elsewhere"
     outside.mkdir()
@@ -377,6 +381,8 @@ def test_an_installed_wheel_finds_and_serves_its_page(wheel, tmp_path):
     assert Path(got["static"]).resolve() == (site / "app" / "static").resolve()
     assert got["page"] == 200 and got["html"] == (src / "static" / "index.html").read_text()
     assert got["js"] == 200
+    assert Path(got["lesson_folder"]).resolve() == (site / "app" / "lessondata").resolve()
+    assert got["lessons"] and "2" in got["lessons"]  # the lessons ship inside the package
 
 
 def test_pyproject_lists_every_package():
@@ -384,8 +390,8 @@ def test_pyproject_lists_every_package():
     from setuptools import find_packages
 
     conf = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    assert set(conf["packages"]) == set(find_packages(str(ROOT), include=["core*", "app*"])) | {"app.static"}
-    assert conf["package-dir"] == {"app.static": "static"}
+    assert set(conf["packages"]) == set(find_packages(str(ROOT), include=["core*", "app*"])) | {"app.static", "app.lessondata"}
+    assert conf["package-dir"] == {"app.static": "static", "app.lessondata": "lessons"}
 
 
 def test_the_checkout_finds_the_top_level_static_folder():

@@ -19,7 +19,7 @@ from ..limits import BodyLimit
 from ..services import Services
 from ..settings import ServeSettings
 from .hot import HotPaths
-from .routers import camera, control, evaluate, metrics, pages, qtable, runs, spaces, status, stream
+from .routers import camera, control, evaluate, lessons, metrics, pages, qtable, runs, spaces, status, stream
 from .routers import settings as settings_routes
 
 DOCS_ASSETS = "/docs-assets"
@@ -72,7 +72,8 @@ def create_app(services: Services | None = None, settings: ServeSettings | None 
                   description="Vision-based Q-learning with Learning from Easy Missions (Asada et al. 1996): "
                               "a background trainer, its status, controls, settings and files.")
     app.state.services = services
-    for r in (status, spaces, control, settings_routes, qtable, metrics, runs, evaluate, camera, stream, pages):
+    for r in (status, spaces, control, settings_routes, qtable, metrics, runs, evaluate, lessons, camera, stream,
+              pages):
         app.include_router(r.router)
     add_docs(app)
     app.mount("/static", StaticFiles(directory=pages.STATIC_DIR, check_dir=False), name="static")

@@ -11,6 +11,11 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from core.experiments.controllers import CONTROLLERS
+
+from core.sim.robot import ROBOTS
+
+from ..lessons import Lesson
 from ..settings import MODES, TrainSettings
 
 RUN_STATES = ("idle", "running", "paused")
@@ -78,6 +83,7 @@ class Status(Open):
     message: str | None = Field(description="the worker's last note (e.g. a step cut short), if any")
     time: float = Field(description="wall-clock time of the snapshot (Unix seconds)")
     watch_hz: float = Field(30.0, description="watch mode: primitives per second now (30: real time)")
+    lesson: str | None = Field(None, description="the id of the lesson in progress (null: none)")
 
 
 class Config(BaseModel):
@@ -164,20 +170,30 @@ class Runs(BaseModel):
     folder: str | None = Field(description="where they are (null: in memory only, no run folder)")
 
 
-CONTROLLER_NAMES = ("learned", "servo1", "servo2", "fuzzy", "random")
 START_NAMES = ("paper", "seen", "lem", "anywhere")
 
 
 class EvaluateRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    controller: Literal[CONTROLLER_NAMES] = Field(
+    controller: Literal[CONTROLLERS] = Field(
         "learned", description="learned: the learner's current Q-table, greedy; servo1, servo2, fuzzy: the paper's "
                                "baselines (Sec. 7); random")
     episodes: int = Field(200, ge=1, le=5000, description="attempts, each from its own start")
     seed: int = Field(0, ge=0, le=2**32 - 1, description="seed of the start set (the same starts for every controller)")
     starts: Literal[START_NAMES] = Field("paper", description="the start set (core.experiments.evaluate: paper = ball "
                                                               "and goal in view, robot within 30 deg of behind the ball)")
+    table: str = Field("learner", max_length=40, description="whose Q-table 'learned' follows: the learner's, or a "
+                                                             "lesson comparison run's label (GET /api/lessons/current)")
+    robot: Literal[ROBOTS] | None = Field(None, description="evaluate on this robot preset (null: the run's)")
+    trajectories: int = Field(0, ge=0, le=5, description="the first attempts whose paths come with the result")
+    label: str | None = Field(None, max_length=40, description="a name for the result (default: the controller)")
+
+
+class Trail(BaseModel):
+    robot: list[list[float]] = Field(description="the robot's centre, [x, y] in m, every 2nd primitive")
+    ball: list[list[float]] = Field(description="the ball's centre, [x, y] in m, at the same times")
+    outcome: Literal["goal", "out", "timeout"] = Field(description="how the attempt ended")
 
 
 class EvaluationResult(Open):
@@ -189,6 +205,10 @@ class EvaluationResult(Open):
     mean_steps: float | None = Field(description="mean state steps (actions) of the successful attempts (Table 2)")
     mean_time_steps: float | None = Field(description="mean primitives (33 ms) of the successful attempts")
     at_steps: int = Field(description="the learner's steps when its table was taken")
+    label: str | None = Field(None, description="the result's name (the request's label, or the controller)")
+    table: str | None = Field(None, description="whose Q-table was followed: learner or a comparison run")
+    robot: str | None = Field(None, description="the robot preset evaluated on")
+    trails: list[Trail] = Field([], description="the paths of the first attempts, as asked (trajectories)")
 
 
 class EvaluationState(BaseModel):
@@ -219,3 +239,39 @@ class Spaces(BaseModel):
     labels: list[str] = Field(description="the 319 state labels")
     actions: list[str] = Field(description="the 9 actions (left wheel, right wheel: F forward, S stop, B back)")
     curricula: dict[str, list[StageSet]] = Field(description="each curriculum's start sets S_1 .. S_m (paper 5.2, 6.1)")
+
+
+class Place(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    robot: tuple[float, float, float] = Field(description="the robot's centre x, y (m, field centred at 0, the goal "
+                                                          "on y = +1.5) and heading theta (rad, 0: facing +x)")
+    ball: tuple[float, float] = Field(description="the ball's centre x, y (m)")
+
+
+class LessonBrief(BaseModel):
+    id: str = Field(description="its id: /?lesson=ID opens it")
+    title: str = Field(description="its title")
+    section: str = Field(description="the paper's section, table or figure")
+    summary: str = Field(description="the argument in one sentence")
+
+
+class Lessons(BaseModel):
+    lessons: list[LessonBrief] = Field(description="every lesson, in order")
+
+
+class ComparisonInfo(BaseModel):
+    label: str = Field(description="its name (the curve's legend, an evaluation's table)")
+    note: str = Field(description="what it stands for")
+    settings: dict = Field(description="its settings that differ from the lesson run's")
+    learner: dict = Field(description="its counters and curriculum, as status.learner")
+
+
+class CurrentLesson(BaseModel):
+    lesson: Lesson | None = Field(description="the lesson in progress, whole (null: none)")
+    comparisons: list[ComparisonInfo] = Field(description="its comparison runs, trained alongside in fast mode")
+
+
+class LessonStarted(BaseModel):
+    lesson: Lesson = Field(description="the lesson now in progress, whole")
+    status: Status = Field(description="the status after loading it (idle at step 0: press start)")

@@ -15,11 +15,14 @@ router = APIRouter(prefix="/api", tags=["evaluate"])
 def start_evaluation(services: ServicesDep, body: EvaluateRequest | None = None) -> dict:
     """Start one: ``controller`` learned (a copy of the learner's Q-table now, greedy) or
     servo1, servo2, fuzzy, random, on ``episodes`` starts (default 200 'paper' starts),
-    with the run's mapper, noise and robot. The learner goes on training. Answers at once
+    with the run's mapper, noise and robot (``robot``: another preset). ``table``: a lesson
+    comparison run's table instead of the learner's; ``trajectories``: the paths of the
+    first attempts come with the result. The learner goes on training. Answers at once
     (state running); ``GET /api/evaluate`` gives the result."""
     body = body or EvaluateRequest()
     try:
-        return services.evaluation.start(body.controller, body.episodes, body.seed, body.starts)
+        return services.evaluation.start(body.controller, body.episodes, body.seed, body.starts, body.table,
+                                         body.robot, body.trajectories, body.label)
     except ValueError as exc:
         raise HTTPException(status_code=409 if "running" in str(exc) else 400, detail=str(exc)) from None
 

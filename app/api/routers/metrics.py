@@ -26,12 +26,21 @@ def metrics(worker: WorkerDep, format: Literal["json", "csv"] = "json",
     ``def``: FastAPI runs it in its thread pool, so a long history never holds up the
     event loop; the records are sent as they are (not validated one by one)."""
     snap = worker.snapshot
-    rows = snap.metric_rows()
-    if max_points is not None:
-        rows = curve_rows(rows, max_points, snap.learner["shifts"])
     if format == "csv":
+        rows = snap.metric_rows()
+        if max_points is not None:
+            rows = curve_rows(rows, max_points, snap.learner["shifts"])
         return Response(metrics_csv(rows), media_type="text/csv",
                         headers={"Content-Disposition": 'attachment; filename="metrics.csv"'})
+    return metrics_json(snap.metric_rows(), snap.learner, max_points)
+
+
+def metrics_json(rows: list[dict], learner: dict, max_points: int | None) -> JSONResponse:
+    """A trainer's curve records as ``Metrics`` JSON (NaN as null), thinned to ``max_points``
+    (its LEM shifts kept): the learner's here, a lesson comparison run's in lessons.py."""
+    total = len(rows)
+    if max_points is not None:
+        rows = curve_rows(rows, max_points, learner["shifts"])
     clean = [{k: (finite(r[k]) if isinstance(r.get(k), float) else r.get(k)) for k in METRIC_COLUMNS} for r in rows]
-    return JSONResponse({"columns": METRIC_COLUMNS, "count": len(clean), "total": snap.metrics_n,
-                         "shifts": snap.learner["shifts"], "stages": snap.learner["stages"], "metrics": clean})
+    return JSONResponse({"columns": METRIC_COLUMNS, "count": len(clean), "total": total,
+                         "shifts": learner["shifts"], "stages": learner["stages"], "metrics": clean})
