@@ -99,6 +99,58 @@ def run_pymunk(fields: int, seconds: float, seed: int = 0) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def run_space_floor(fields: int, seconds: float, seed: int = 0, clock=time.perf_counter) -> float:
+    """The floor of an exact vector env: ``cpSpaceStep`` alone on ``fields`` one-field spaces
+    (each a ``World(1)`` at the origin, what the single env steps), called from Python as
+    ``core.learning.vector_fields`` does; no velocities set, no poses read, no mapper."""
+    from pymunk._chipmunk_cffi import lib
+
+    from core.sim.starts import sample_anywhere
+    from core.sim.world import World
+
+    rng = np.random.default_rng(seed)
+    robot, theta, ball = sample_anywhere(rng, fields)
+    worlds = [World(1, rng=np.random.default_rng(i)) for i in range(fields)]
+    for i, w in enumerate(worlds):
+        w.place(0, robot[i], float(theta[i]), ball[i])
+    spaces = [w.space._space for w in worlds]
+    step, dt = lib.cpSpaceStep, worlds[0].p.time_step
+    steps = 0
+    t0 = clock()
+    while clock() - t0 < seconds:
+        for _ in range(20):
+            for sp in spaces:
+                step(sp, dt)
+        steps += 20 * fields
+    return steps / (clock() - t0)
+
+
+def run_solo_drive(fields: int, seconds: float, seed: int = 0, clock=time.perf_counter) -> float:
+    """The exact design's physics and batch I/O alone: ``SoloFields.drive`` (set velocities, step,
+    read poses, the ball's after-step rule, outcomes) of every field at once, every primitive, at
+    constant actions: no mapper, no action rule, no field waiting for another."""
+    from core.learning.vector_fields import SoloFields
+    from core.params import Params
+    from core.sim.robot import robot_model
+    from core.sim.starts import sample_anywhere
+
+    rng = np.random.default_rng(seed)
+    params = Params()
+    solo = SoloFields(fields, params, robot_model("ideal", params))
+    robot, theta, ball = sample_anywhere(rng, fields)
+    for i in range(fields):
+        solo.place(i, robot[i], float(theta[i]), ball[i])
+    idx = np.arange(fields)
+    solo.begin(idx, rng.integers(9, size=fields))
+    steps = 0
+    t0 = clock()
+    while clock() - t0 < seconds:
+        for _ in range(20):
+            solo.drive(idx)
+        steps += 20 * fields
+    return steps / (clock() - t0)
+
+
 def _worker(args):
     return run(*args)
 
@@ -129,6 +181,8 @@ def main() -> None:
             vector["cpu_ratio"] = sum(v for _, v in rounds) / sum(b for b, _ in rounds)
             env.close()
             vector["pymunk"] = run_pymunk(VECTOR_FIELDS, args.seconds)
+            vector["floor"] = run_space_floor(VECTOR_FIELDS, args.seconds)
+            vector["solo"] = run_solo_drive(VECTOR_FIELDS, args.seconds)
     n = VECTOR_FIELDS
     print(f"vector_env_n{n}_primitives_per_s {vector['fast']:.0f}")
     print(f"vector_env_ratio {vector['fast'] / vector['base']:.3f}")
@@ -139,6 +193,10 @@ def main() -> None:
     print(f"pymunk_ceiling_n{n}_primitives_per_s {vector['pymunk']:.0f}")
     print(f"vector_env_pymunk_ratio {vector['fast'] / vector['pymunk']:.3f}", flush=True)
     print(f"bench_sim_pymunk_ratio fields={n} {vector['base'] / vector['pymunk']:.3f}", flush=True)
+    print(f"space_step_floor_n{n}_primitives_per_s {vector['floor']:.0f}")
+    print(f"space_step_floor_ratio {vector['floor'] / vector['base']:.3f}")
+    print(f"solo_drive_n{n}_primitives_per_s {vector['solo']:.0f}")
+    print(f"solo_drive_ratio {vector['solo'] / vector['base']:.3f}", flush=True)
 
 
 if __name__ == "__main__":
