@@ -80,6 +80,11 @@ class Lesson(_Strict):
             raise ValueError("comparison labels must be unique and not 'learner'")
         for c in self.comparisons:
             comparison_config(base, c)
+        names = [e.label for e in self.evaluations]
+        if len(set(names)) != len(names):
+            raise ValueError("evaluation labels must be unique (they name the results)")
+        if self.comparisons and base.mode != "fast":
+            raise ValueError("comparison runs train in fast mode only: set mode 'fast'")
         for e in self.evaluations:
             if e.table != "learner" and e.table not in labels:
                 raise ValueError(f"evaluation {e.label!r}: table {e.table!r} is neither 'learner' nor a comparison "
@@ -88,6 +93,8 @@ class Lesson(_Strict):
                 raise ValueError(f"evaluation {e.label!r}: a table is evaluated with controller 'learned'")
         if self.place and base.mode != "watch":
             raise ValueError("place needs mode 'watch' (the robot and ball are placed on the watched field)")
+        if self.place and base.policy == "learn":
+            raise ValueError("place needs a fixed policy (greedy, uploaded, servo1, servo2, fuzzy), not 'learn'")
         return self
 
     def train_settings(self) -> TrainSettings:
@@ -143,7 +150,7 @@ def read_lesson(path: Path) -> Lesson:
 @lru_cache(maxsize=4)
 def load_lessons(folder: str | None = None) -> dict[str, Lesson]:
     """Every lesson of the folder, by id, in file-name order; ValueError on a bad file or a
-    repeated id (the server does not start with a broken lesson)."""
+    repeated id (``create_app`` loads them, so the server does not start with a broken lesson)."""
     root = Path(folder) if folder else lesson_folder()
     out: dict[str, Lesson] = {}
     for path in sorted(root.glob("*.json"), key=lambda p: (len(p.name.split("-")[0]), p.name)):

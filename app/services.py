@@ -159,6 +159,7 @@ class EvaluationJob:
         settings = snap.settings
         if table == "learner":
             q = snap.learner_table.copy()
+            how = settings
         else:
             found = [c for c in snap.comparisons if c.label == table]
             if not found:
@@ -166,11 +167,11 @@ class EvaluationJob:
                 raise ValueError(f"no table {table!r}: the tables are {names}")
             if controller != "learned":
                 raise ValueError("a comparison run's table is evaluated with controller 'learned'")
-            q = found[0].q.copy()
+            q, how = found[0].q.copy(), found[0].config  # judged as it was trained
         ctrl = make_controller(controller, self.params, qtable=q if controller == "learned" else None)
         request = {"controller": controller, "episodes": int(episodes), "seed": int(seed), "starts": starts,
-                   "mapper": settings["mapper"], "noise": settings["noise"], "robot": robot or settings["robot"],
-                   "actions": settings["actions"], "table": table, "label": label or controller,
+                   "mapper": how["mapper"], "noise": how["noise"], "robot": robot or how["robot"],
+                   "actions": how["actions"], "table": table, "label": label or controller,
                    "trajectories": int(trajectories),
                    "at_steps": snap.learner["steps"], "at_updates": snap.learner["updates"],
                    "stage": snap.learner["stage"], "stages": snap.learner["stages"],

@@ -174,6 +174,7 @@ class ComparisonView:
     note: str
     overrides: dict
     learner: dict
+    config: dict                   # how it trains: mapper, noise, robot, actions (its table is judged so)
     q: np.ndarray = field(repr=False)
     metrics: list = field(repr=False)
     metrics_n: int = 0
@@ -191,5 +192,8 @@ def comparison_views(runs) -> tuple[ComparisonView, ...]:
         t = r.trainer
         lr = learner_summary(t)
         lr["sum_max_q"] = finite(lr["sum_max_q"])
-        out.append(ComparisonView(r.label, r.note, dict(r.overrides), lr, t.q.copy(), t.metrics, len(t.metrics)))
+        c = t.config
+        config = {"mapper": c.mapper, "noise": c.noise, "robot": c.robot, "actions": c.actions}
+        out.append(ComparisonView(r.label, r.note, dict(r.overrides), lr, config, t.q.copy(), t.metrics,
+                                  len(t.metrics)))
     return tuple(out)

@@ -116,7 +116,8 @@ def test_evaluating_a_comparison_runs_table_follows_that_table_and_returns_traje
     assert e["state"] == "done", e["error"]
     res = e["result"]
     assert res["label"] == "prim" and res["table"] == "primitive" and res["robot"] == "ideal"
-    direct = evaluate(make_controller("learned", Params(), qtable=q), episodes=30, record=range(2))
+    assert e["request"]["actions"] == "primitive"  # judged as it was trained, not as the lesson's run
+    direct = evaluate(make_controller("learned", Params(), qtable=q), episodes=30, record=range(2), actions="primitive")
     assert res["goals"] == int((direct.outcome == 1).sum())
     assert len(res["trails"]) == 2
     for i, t in enumerate(res["trails"]):

@@ -16,6 +16,7 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 from ..limits import BodyLimit
+from ..lessons import load_lessons
 from ..services import Services
 from ..settings import ServeSettings
 from .hot import HotPaths
@@ -58,6 +59,7 @@ def add_docs(app: FastAPI) -> None:
 
 
 def create_app(services: Services | None = None, settings: ServeSettings | None = None) -> FastAPI:
+    load_lessons()  # a broken lesson file stops the server here, naming the file and the field
     services = services or Services(settings or ServeSettings.from_env())
 
     @asynccontextmanager
