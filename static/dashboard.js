@@ -27,6 +27,13 @@ let runs = [];              // /api/runs
 const overlay = new Map();  // run id -> its metrics (drawn on the curve)
 let lastMessage = null;
 
+// ------------------------------------------------- hooks (static/lesson.js)
+// Other scripts of the page follow the status and add series to the learning curve here;
+// nothing in this file depends on them. A curve hook returns a list of series
+// ({rows, shifts, colour, width, label}), drawn after the saved runs.
+const statusHooks = [];     // f(status), after every status shown
+const curveHooks = [];      // f() -> series to draw on the learning curve
+
 class ApiError extends Error {
   constructor(status, detail) {
     super(`${status}: ${ApiError.text(detail)}`);
@@ -234,6 +241,7 @@ function showStatus(s) {
   if (JSON.stringify(s.settings) !== JSON.stringify(serverSettings)) syncForm(s.settings);
   showCurriculum(s);
   refreshCamera(s.version);
+  for (const f of statusHooks) f(s);  // hook: lesson.js
 }
 
 function connectStream() {
@@ -626,6 +634,7 @@ function drawCurve() {
     series.push({ rows: data.metrics, shifts: data.shifts, colour: RUN_COLOURS[i++ % RUN_COLOURS.length], width: 1.5,
                   label: `${r.id}: ${r.label}` });
   }
+  for (const f of curveHooks) series.push(...f());  // hook: lesson.js (a lesson's comparison runs)
   const legend = $("curve-legend");
   legend.replaceChildren(...series.map((x) => { const e = el("span", { text: x.label }); e.style.setProperty("--c", x.colour); return e; }));
   if (series.length) {
@@ -956,4 +965,4 @@ async function init() {
   setInterval(() => { if (lastStatus) drawHeatmap(); }, 500);
 }
 
-init();
+const dashboardReady = init();  // lesson.js waits for it (the config, the token, the first status)

@@ -6,6 +6,7 @@ import subprocess
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -56,3 +57,34 @@ def api(url: str, path: str, method: str = "GET", **kw):
     r = httpx.request(method, url + path.lstrip("/"), timeout=30, **kw)
     r.raise_for_status()
     return r
+
+
+LAST_LINE = r"dashboard (http://\S+/)\s+<- open this"
+"serve's last start-up line: everything is up."
+
+
+@contextmanager
+def serving(run_dir, fields: int):
+    """``lemsoccer serve`` up to its last start-up line: (url, output lines); stopped after."""
+    url, proc, lines = start_serve(run_dir, fields, LAST_LINE)
+    try:
+        yield url, lines
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+@contextmanager
+def chromium_browser():
+    """Debian's chromium through Playwright (never a downloaded browser)."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=BROWSER_ARGS)
+        try:
+            yield b
+        finally:
+            b.close()

@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import io
 import re
-import subprocess
 import time
 from pathlib import Path
 from urllib.parse import urlsplit
 
 import numpy as np
 import pytest
-from browser_support import BROWSER_ARGS, BROWSER_MARKS, CHROMIUM, api, start_serve
+from browser_support import BROWSER_MARKS, api, chromium_browser, serving
 
 pytestmark = BROWSER_MARKS
 
@@ -25,23 +24,14 @@ pytestmark = BROWSER_MARKS
 @pytest.fixture(scope="module")
 def serve(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("teacher-run")
-    url, proc, lines = start_serve(run_dir, 256, r"dashboard (http://\S+/)\s+<- open this")  # the last line: everything is up
-    yield url, run_dir, lines
-    proc.terminate()
-    try:
-        proc.wait(20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+    with serving(run_dir, 256) as (url, lines):
+        yield url, run_dir, lines
 
 
 @pytest.fixture(scope="module")
 def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=BROWSER_ARGS)
+    with chromium_browser() as b:
         yield b
-        b.close()
 
 
 def without_scene(pg) -> None:
