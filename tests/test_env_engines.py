@@ -3,6 +3,7 @@ the same observations, rewards, flags, infos and poses over long runs with goals
 timeouts; the truth's lost-side memory following every primitive; reset options refused
 when impossible; copies and pickles that continue exactly like the original."""
 import copy
+import itertools
 import math
 import pickle
 from collections import Counter
@@ -183,3 +184,43 @@ def test_the_batched_engine_says_it_does_not_pickle():
     env.reset(seed=0)
     with pytest.raises(TypeError, match="does not pickle"):
         pickle.dumps(env)
+
+
+def _primitive_run(env, seed, steps):
+    """(trace, per-step infos) of random play, a shot at the goal every other attempt."""
+    trace, _ = _run(env, seed, steps)
+    steps_only = [item for item in trace if len(item) == 5]
+    return trace, steps_only
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_primitive_actions_are_one_primitive_and_the_engines_agree(seed):
+    """``actions="primitive"`` (paper 4.2, Fig 3): every step is one 33 ms primitive, on both
+    engines, with the same trajectory bit for bit; most steps leave the state as it was."""
+    scalar, s_steps = _primitive_run(gym.make("LemSoccer-v0", actions="primitive"), seed, 400)
+    batched, _ = _primitive_run(LemSoccerEnv(engine="batched", actions="primitive"), seed, 400)
+    assert len(scalar) == len(batched) and len(s_steps) == 400
+    for i, (a, b) in enumerate(zip(scalar, batched)):
+        assert a == b, (seed, i)
+    assert all(step[4]["primitive_steps"] == 1 for step in s_steps)
+    obs = [item[0] for item in scalar]
+    same = sum(a == b for a, b in itertools.pairwise(obs)) / (len(obs) - 1)
+    assert same > 0.5  # one primitive mostly leaves the image state unchanged (a self-loop)
+    # the default still repeats its primitive until the state changes: same start, longer actions
+    _, d_steps = _primitive_run(LemSoccerEnv(), seed, 50)
+    assert max(step[4]["primitive_steps"] for step in d_steps) > 1
+
+
+def test_primitive_env_copies_continue_like_the_original():
+    env = LemSoccerEnv(actions="primitive")
+    env.reset(seed=2, options=_dribble_start(np.random.default_rng(2)))
+    other = pickle.loads(pickle.dumps(env))
+    assert other.engine.action_cap == 1
+    assert _continue(other, np.random.default_rng(5), 30) == _continue(env, np.random.default_rng(5), 30)
+
+
+@pytest.mark.parametrize("engine", ["scalar", "batched"])
+@pytest.mark.parametrize("bad", ["primitives", "State-change", None, 1])
+def test_unknown_action_modes_are_refused_by_the_env(engine, bad):
+    with pytest.raises(ValueError, match="actions must be one of state-change, primitive"):
+        gym.make("LemSoccer-v0", engine=engine, actions=bad)

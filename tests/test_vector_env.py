@@ -227,3 +227,26 @@ def test_disabled_autoreset_and_reset_mask():
     assert info["_state_label"].tolist() == [True, False] and info["state_label"][1] is None
     assert obs[1] == before[1]
     venv.step([0, 4])
+
+
+def test_primitive_actions_equal_the_single_env():
+    """``actions="primitive"``: sub-env i steps one primitive an action, as the single env with
+    the same kwarg; still frames fast-forwarded one primitive at a time change nothing."""
+    assert _compare(300, seed=5, actions="primitive") >= 0
+    venv = gym.make_vec("LemSoccer-v0", num_envs=N, actions="primitive")
+    assert venv.runner.action_cap == 1
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    resetting = np.zeros(N, dtype=bool)
+    for _ in range(200):
+        _, _, term, trunc, info = venv.step(_actions(rng, N))
+        assert info["_primitive_steps"].all()
+        assert (info["primitive_steps"] == np.where(resetting, 0, 1)).all()  # 0: reset by this step
+        resetting = term | trunc
+    assert venv.runner.skipped > 0  # stop-stop before a resting ball took the fast path
+
+
+@pytest.mark.parametrize("bad", ["primitives", None])
+def test_vector_env_refuses_unknown_action_modes(bad):
+    with pytest.raises(ValueError, match="actions must be one of state-change, primitive"):
+        gym.make_vec("LemSoccer-v0", num_envs=2, actions=bad)

@@ -178,28 +178,36 @@ def run_fig9(args) -> int:
 
 
 def run_deviation(args) -> int:
-    from core.experiments.deviation import RUNS, comparison_text, deviation, rows_text
+    from core.experiments.deviation import (
+        comparison_text,
+        deviation,
+        rows_text,
+        seed_rows_text,
+    )
+    from core.experiments.sweep.tasks import parse_seeds
 
-    res = deviation(_episodes(args, 1000), args.seed, args.starts, args.steps, out=args.out,
-                    progress=_runs_progress(args, "deviation"),
-                    workers=args.workers)
+    seeds = [args.seed] if args.seeds is None else parse_seeds(args.seeds)
+    res = deviation(_episodes(args, 1000), starts=args.starts, steps=args.steps, out=args.out,
+                    progress=_runs_progress(args, "deviation"), workers=args.workers, seeds=seeds)
     if not args.quiet:
         sys.stderr.write("\n")
-    print(f"State-action deviation (paper 4.2, Fig 3), starts '{args.starts}', seed {args.seed}: k = {res['k']:.3f} "
+    over = (f"{len(seeds)} seeds ({args.seeds}), each its own training and its own starts; success: mean over "
+            "seeds, 95% CI over seeds" if len(seeds) > 1 else f"seed {seeds[0]}; 95% CI over attempts (Wilson)")
+    print(f"State-action deviation (paper 4.2, Fig 3), starts '{args.starts}', {over}: k = {res['k']:.3f} "
           f"primitives per state-change action (training), gamma_p = 0.8^(1/k) = {res['gamma_p']:.4f}; "
-          "actions and time steps (33 ms) to the goal; s'==s: share of actions leaving the state unchanged, "
-          "over training's updates and over the evaluation's actions")
+          f"{res['steps']:,} steps per policy; actions and time steps (33 ms) to the goal over every successful "
+          "attempt; s'==s: share of actions leaving the state unchanged, over training's updates and over the "
+          "evaluation's actions")
     print(rows_text(res["rows"]))
+    if len(seeds) > 1:
+        print()
+        print(seed_rows_text(res["seed_rows"]))
     print()
     print(comparison_text(res))
     for f in res["files"]:
         print(f"wrote {f}")
     if args.json:
-        def plain(v):  # NaN (no goal: no mean steps) as null, so the line is strict JSON
-            return None if isinstance(v, float) and v != v else v
-
-        print(json.dumps({n: {k: plain(res["summaries"][n][k]) for k in ("success_rate", "ci95", "mean_steps")}
-                          for n in RUNS}, default=float))
+        print(json.dumps(res["summaries"], default=float))
     return 0
 
 
@@ -229,6 +237,10 @@ def register(sub) -> None:
     p.add_argument("--episodes", type=int, default=None,
                    help="evaluation attempts per condition (default 1000; sim2real 500)")
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation starts and of training")
+    p.add_argument("--seeds", default=None, metavar="SEEDS",
+                   help="deviation: several seeds, e.g. 0..4, 0,3,7 or 0..4,10 (each trains its own policies and "
+                        "is judged on its own starts; success is the mean over seeds with its 95%% CI); "
+                        "default: --seed alone")
     p.add_argument("--starts", default="paper", choices=START_KINDS, help="evaluation start set (core/experiments/evaluate.py): paper (default: seen, within 30 deg of "
                         "behind the ball), seen, lem or anywhere")
     p.add_argument("--qtable", metavar="PATH",
@@ -249,7 +261,9 @@ def register(sub) -> None:
                         "sim2real evaluates on all of them")
     p.add_argument("--gammas", default="0.6,0.8,0.95", help="gamma: comma-separated discount factors")
     p.add_argument("--json", action="store_true", help='last stdout line: JSON {"rows": [...]} (table1: '
-                                                        '{"per_frame": ..., "per_state_step": ..., "frames", "attempts"})')
+                                                        '{"per_frame": ..., "per_state_step": ..., "frames", "attempts"}; '
+                                                        'deviation: {"state-change": {"success_rate", "ci95", '
+                                                        '"mean_steps"}, "primitive": {...}, ...})')
     p.add_argument("--quiet", action="store_true", help="no training progress on stderr")
     p.set_defaults(func=run)
 

@@ -29,7 +29,9 @@ class LemSoccerEnv(gym.Env):
     ``Discrete(9)``: a motor command Forward/Stop/Back for each wheel, index
     ``3 * left + right`` with F, S, B = 0, 1, 2 (``0`` = FF, ``4`` = SS, ``8`` = BB).
     One step is one *action*: the primitive is repeated every 33 ms until the
-    observed state changes (paper 4.2), or a cap of 50 primitives.
+    observed state changes (paper 4.2), or a cap of 50 primitives; with
+    ``actions="primitive"`` one step is one 33 ms primitive (the state-action deviation
+    problem of paper 4.2, Fig 3).
 
     ## Observation Space
     ``Discrete(319)``: (11 ball sub-states) x (29 goal sub-states), see ``core.spaces.states``;
@@ -59,7 +61,9 @@ class LemSoccerEnv(gym.Env):
     ``core.params.Params``; ``render_mode``: ``"rgb_array"`` draws the field from above;
     ``engine``: ``"scalar"`` (one field in scalar Python, ``core.learning.onefield``) or
     ``"batched"`` (the batched machinery of the training fields on one field: the same
-    results, slower; it does not pickle).
+    results, slower; it does not pickle); ``actions``: what one step is,
+    ``"state-change"`` (the default, paper 4.2) or ``"primitive"`` (one primitive,
+    ``core.learning.runner.ACTION_MODES``; the cap is ``runner.action_cap``).
 
     ``info`` keys: ``primitive_steps``, ``outcome``, ``state_label``, ``action_label``,
     ``true_state``, ``true_state_label`` (the noise-free geometric mapper on the same
@@ -74,7 +78,7 @@ class LemSoccerEnv(gym.Env):
 
     def __init__(self, mapper: str = "geometric", noise: str | None = None, delay_frames: int = 0,
                  params: Params | None = None, render_mode: str | None = None, robot: str = "ideal",
-                 engine: str = "scalar"):
+                 engine: str = "scalar", actions: str = "state-change"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
         self.params = params or Params()
@@ -85,7 +89,8 @@ class LemSoccerEnv(gym.Env):
         self.robot = robot_model(robot, self.params)
         self.observation_space = spaces.Discrete(S.N_STATES)
         self.action_space = spaces.Discrete(N_ACTIONS)
-        self.engine = make_engine(engine, self.params, self.robot, mapper, noise, self.delay_frames)
+        self.actions = actions
+        self.engine = make_engine(engine, self.params, self.robot, mapper, noise, self.delay_frames, actions)
         self._trail = []
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -12,6 +12,8 @@ Two engines with one interface, ``seed(rng)``, ``place(robot_xy, robot_theta, ba
   ``make_mapper``, ``ActionRunner``) run on one, kept to hold the scalar one to it:
   both give the same states, outcomes and poses, bit for bit (tests/test_field.py).
 
+Both take ``actions`` (``core.learning.runner.ACTION_MODES``): ``"state-change"`` (the
+default) or ``"primitive"``, one 33 ms primitive an action, the cap ``runner.action_cap``.
 Both also map every primitive with the noise-free geometric mapper (the truth: the
 environment's ``info["true_state"]``), so its lost-side memory follows the same frames
 as the observation's.
@@ -22,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from core.learning.runner import ActionRunner, action_ends
+from core.learning.runner import ActionRunner, action_cap, action_ends
 from core.params import Params
 from core.perception.factory import is_noisy, make_field_mapper, make_mapper, with_robot
 from core.perception.mapper import GeometricMapper
@@ -58,9 +60,10 @@ class ScalarField:
     name = "scalar"
 
     def __init__(self, params: Params, robot: RobotModel, mapper: str = "geometric", noise=None,
-                 delay_frames: int = 0):
+                 delay_frames: int = 0, actions: str = "state-change"):
         self.params = params
         self.ap = params.actions
+        self.action_cap = action_cap(actions, params)  # runner.ACTION_MODES: 1 for one-primitive actions
         # the eccentric ball draws from the env's generator once seed() has given it
         self.field = Field(params.field, robot, np.random.default_rng(0))
         self.mapper = make_field_mapper(mapper, params, noise, delay_frames, None, robot)
@@ -94,7 +97,8 @@ class ScalarField:
         return self.state, self.true_state
 
     def act(self, action: int) -> Step:
-        """One action: its primitive repeated until ``action_ends`` (paper 4.2)."""
+        """One action: its primitive repeated until ``action_ends`` (paper 4.2), at most
+        ``action_cap`` primitives (1 with ``actions="primitive"``)."""
         a = self.action = _check_action(action)
         start = self.state
         self.attempt_actions += 1
@@ -112,7 +116,7 @@ class ScalarField:
             elif not pure:  # the noise draws every frame
                 state = mapper.map(field)
             ended, truncated = action_ends(state, start, outcome, n, self.attempt_primitives,
-                                           ap.max_primitives_per_attempt, ap.max_primitives_per_action)
+                                           ap.max_primitives_per_attempt, self.action_cap)
             if ended:
                 break
         self.state = state
@@ -136,14 +140,14 @@ class BatchedField:
     name = "batched"
 
     def __init__(self, params: Params, robot: RobotModel, mapper: str = "geometric", noise=None,
-                 delay_frames: int = 0):
+                 delay_frames: int = 0, actions: str = "state-change"):
         self.params = params
         self.robot = robot
         self.spec = (mapper, noise, delay_frames)
         self.noisy = is_noisy(*with_robot(mapper, noise, delay_frames, robot)[1:])
         self.world = World(1, params.field, robot, np.random.default_rng(0))
         self.mapper = make_mapper(mapper, 1, params, noise, delay_frames, None, robot)
-        self.runner = ActionRunner(self.world, self.mapper, params)
+        self.runner = ActionRunner(self.world, self.mapper, params, actions)
         self.truth = GeometricMapper(1, params.field, params.camera, params.states)
 
     def __getstate__(self):
@@ -181,8 +185,11 @@ class BatchedField:
 
 
 def make_engine(engine: str, params: Params, robot: RobotModel, mapper: str = "geometric", noise=None,
-                delay_frames: int = 0):
+                delay_frames: int = 0, actions: str = "state-change"):
+    """The engine ``engine`` (``ENGINES``); ``actions`` is what one action is
+    (``core.learning.runner.ACTION_MODES``), refused with a ValueError when unknown."""
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {', '.join(ENGINES)}")
+    action_cap(actions, params)  # an unknown mode is refused before any field is built
     cls = ScalarField if engine == "scalar" else BatchedField
-    return cls(params, robot, mapper, noise, delay_frames)
+    return cls(params, robot, mapper, noise, delay_frames, actions)

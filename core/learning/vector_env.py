@@ -7,7 +7,7 @@ and physics (core/learning/vector_fields.py), so under the same actions its obse
 rewards, ends and infos are those of ``gym.make("LemSoccer-v0")`` reset with seed + i.
 
 One ``step`` gives every sub-env one action (paper 4.2: a primitive repeated until the state
-changes) and returns when all of them have ended; a field whose action ended early stands
+changes; ``actions="primitive"``: one primitive) and returns when all of them have ended; a field whose action ended early stands
 still, unstepped, as a single env between two actions. Autoreset follows Gymnasium's
 ``AutoresetMode`` (``metadata["autoreset_mode"]``): ``NEXT_STEP`` by default (a sub-env that
 ended is reset by the next ``step``, which ignores its action and returns reward 0),
@@ -23,6 +23,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from core.learning.runner import action_cap
 from core.learning.vector_fields import (
     BatchMapping,
     FieldMapping,
@@ -53,7 +54,7 @@ def _tuples(*cols) -> np.ndarray:
 
 class LemSoccerVectorEnv(VectorEnv):
     """``num_envs`` fields of ``LemSoccer-v0`` (same arguments: ``mapper``, ``noise``,
-    ``delay_frames``, ``params``, ``render_mode``, ``robot``; ``engine``, the single env's
+    ``delay_frames``, ``params``, ``render_mode``, ``robot``, ``actions``; ``engine``, the single env's
     choice of two engines with the same results, is accepted and changes nothing), plus
     ``autoreset_mode`` and ``max_episode_steps`` (as ``gym.make``'s TimeLimit: truncated
     after that many steps).
@@ -66,9 +67,10 @@ class LemSoccerVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, mapper: str = "geometric", noise: str | None = None, delay_frames: int = 0,
                  params: Params | None = None, render_mode: str | None = None, robot: str = "ideal",
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, max_episode_steps: int | None = None,
-                 engine: str | None = None):
+                 engine: str | None = None, actions: str = "state-change"):
         if engine is not None and engine not in SINGLE_ENV_ENGINES:
             raise ValueError(f"engine must be one of {', '.join(SINGLE_ENV_ENGINES)}")
+        action_cap(actions, params)  # an unknown action mode is refused, naming runner.ACTION_MODES
         if int(num_envs) < 1:
             raise ValueError("num_envs must be at least 1")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -97,7 +99,8 @@ class LemSoccerVectorEnv(VectorEnv):
             self._mapping = FieldMapping(lambda rng: make_mapper(mapper, 1, p, noise, delay_frames, rng, self.robot),
                                          self.fields)
         truth = None if exact else GeometricMapper(n, p.field, p.camera, p.states)
-        self.runner = SoloRunner(self.fields, self._mapping, p, truth)
+        self.actions = actions
+        self.runner = SoloRunner(self.fields, self._mapping, p, truth, actions)
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._seeds: list[int | None] = [None] * n
         self._obs = np.zeros(n, dtype=np.int64)

@@ -21,7 +21,7 @@ import numpy as np
 import pymunk.batch as pb
 from pymunk._chipmunk_cffi import ffi, lib
 
-from core.learning.runner import action_ends
+from core.learning.runner import action_cap, action_ends
 from core.params import Params
 from core.sim.robot import RobotModel
 from core.sim.world import World, ball_after_step, outcome_codes
@@ -222,10 +222,13 @@ class SoloRunner:
     and memory), a field that is ``resting`` ends its action at once with the primitives it would
     have stood through (``action_ends``: the action cap or the attempt cap), instead of stepping
     them: the same results (tests/test_vector_env.py), and stop-stop before a resting ball is
-    about 2 in 5 primitives of random play. ``skipped`` counts those primitives."""
+    about 2 in 5 primitives of random play. ``skipped`` counts those primitives.
+    ``actions`` (``core.learning.runner.ACTION_MODES``): ``"primitive"`` ends every action
+    after one primitive (the cap ``action_cap``)."""
 
-    def __init__(self, fields: SoloFields, mapping, params: Params, truth=None):
+    def __init__(self, fields: SoloFields, mapping, params: Params, truth=None, actions: str = "state-change"):
         self.fields, self.mapping, self.truth, self.ap = fields, mapping, truth, params.actions
+        self.action_cap = action_cap(actions, params)
         n = fields.n
         self.state = np.zeros(n, dtype=np.int64)
         self.attempt_primitives = np.zeros(n, dtype=np.int64)
@@ -247,13 +250,13 @@ class SoloRunner:
         outcome, truncated = np.zeros(k, dtype=np.int8), np.zeros(k, dtype=bool)
         # the fields in flight: index, place in idx, start state, primitives of the action and attempt
         live = [idx, np.arange(k), self.state[idx], np.zeros(k, dtype=np.int64), self.attempt_primitives[idx]]
-        truth, ap = self.truth, self.ap
+        truth, ap, cap = self.truth, self.ap, self.action_cap
         while len(live[0]):
             if self.fast_forward:
                 rest = self.fields.resting(live[0])
                 if rest.any():  # the rest of the action is still frames: stand through them at once
                     _, j, start, done, attempt = (a[rest] for a in live)
-                    left = np.minimum(ap.max_primitives_per_action - done, ap.max_primitives_per_attempt - attempt)
+                    left = np.minimum(cap - done, ap.max_primitives_per_attempt - attempt)
                     self.skipped += int(left.sum())
                     next_state[j] = true_state[j] = start
                     prims[j] = done + left
@@ -267,8 +270,7 @@ class SoloRunner:
             attempt += 1
             new = self.mapping.map(fields)
             true = new if truth is None else truth.map(self.fields, fields)
-            ended, trunc = action_ends(new, start, out, done, attempt, ap.max_primitives_per_attempt,
-                                       ap.max_primitives_per_action)
+            ended, trunc = action_ends(new, start, out, done, attempt, ap.max_primitives_per_attempt, cap)
             if ended.any():
                 j = live[1][ended]
                 next_state[j], true_state[j], prims[j] = new[ended], true[ended], done[ended]
