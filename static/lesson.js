@@ -211,6 +211,18 @@
     $("lesson-comp-table").tBodies[0].replaceChildren(...rows);
   }
 
+  function evalColour(evs, i) {
+    // an evaluation of a run's table has that run's colour (the curve's, the table's) when each
+    // evaluation judges a table of its own; else (baselines, robot presets) one colour each
+    const ev = evs[i];
+    const tables = evs.map((e) => (e.controller === "learned" ? e.table : null));
+    const own = tables.every((t) => t !== null) && new Set(tables).size === tables.length;
+    if (!own) return TRAIL_COLOURS[i % TRAIL_COLOURS.length];
+    if (ev.table === "learner") return CURVE_COLOUR;
+    const k = ((L.shown && L.shown.comparisons) || []).findIndex((c) => c.label === ev.table);
+    return k >= 0 ? COMPARISON_COLOURS[k % COMPARISON_COLOURS.length] : TRAIL_COLOURS[i % TRAIL_COLOURS.length];
+  }
+
   function swatch(colour) {
     const s = el("span", { class: "lswatch" });
     s.style.background = colour;
@@ -230,7 +242,7 @@
       const who = ev.controller === "learned" ? `learned (${ev.table === "learner" ? "this run" : ev.table})` : ev.controller;
       const sub = [who !== ev.label ? who : "", ev.robot ? `robot ${ev.robot}` : ""].filter(Boolean).join(" · ");
       const name = el("td", { title: `${who}, robot ${ev.robot || "the run's"}, ${ev.episodes} starts, ${ev.trajectories} trails drawn` },
-        swatch(TRAIL_COLOURS[i % TRAIL_COLOURS.length]), el("span", { text: ev.label }), sub ? el("div", { class: "sub", text: sub }) : "");
+        swatch(evalColour(evs, i)), el("span", { text: ev.label }), sub ? el("div", { class: "sub", text: sub }) : "");
       if (r && r.failed) return el("tr", {}, name, el("td", { colspan: "4", class: "bad", text: `failed: ${r.failed}` }));
       return el("tr", {}, name,
         el("td", { text: r ? `${pct(r.success_rate)} (${pct(r.ci95[0])}-${pct(r.ci95[1])})` : "-",
@@ -483,7 +495,7 @@
     evs.forEach((ev, i) => {
       const r = L.results.get(ev.label);
       if (!r || !r.trails || !r.trails.length) return;
-      const colour = TRAIL_COLOURS[i % TRAIL_COLOURS.length];
+      const colour = evalColour(evs, i);
       const outcomes = r.trails.map((t) => t.outcome);
       legend.push([colour, `${ev.label}: ${r.trails.length} trail${r.trails.length === 1 ? "" : "s"} (${outcomes.join(", ")})`]);
       const width = 1.6 + 1.3 * (n - 1 - k++);
