@@ -70,15 +70,19 @@ def make_vector_env(fields: int, seed: int = 0):
     return env, rng
 
 
-def run_vector_env(env, rng, seconds: float, clock=time.perf_counter) -> tuple[float, float]:
-    """(field-primitives per second, share fast-forwarded) of the vector env with random actions."""
+def run_vector_env(env, rng, seconds: float, clock=time.perf_counter, occupancy: dict | None = None):
+    """(field-primitives per second, share fast-forwarded) of the vector env with random actions;
+    ``occupancy`` gets the mean number of fields stepped together per primitive."""
     n, runner = env.num_envs, env.unwrapped.runner
-    prims, skipped0 = 0, runner.skipped
+    prims, skipped0, it0, st0 = 0, runner.skipped, runner.iterations, runner.stepped
     t0 = clock()
     while clock() - t0 < seconds:
         info = env.step(rng.integers(9, size=n))[4]
         prims += int(info["primitive_steps"].sum())
-    return prims / (clock() - t0), (runner.skipped - skipped0) / max(prims, 1)
+    rate = prims / (clock() - t0)
+    if occupancy is not None:
+        occupancy["in_flight"] = (runner.stepped - st0) / max(runner.iterations - it0, 1)
+    return rate, (runner.skipped - skipped0) / max(prims, 1)
 
 
 def run_pymunk(fields: int, seconds: float, seed: int = 0) -> float:
@@ -170,7 +174,10 @@ def main() -> None:
         if (fields, workers) == (1024, 1):  # measured next to the figure it is compared with
             vector["base"] = rate
             env, rng = make_vector_env(VECTOR_FIELDS)
-            vector["fast"], vector["skipped"] = run_vector_env(env, rng, args.seconds)
+            occupancy = {}
+            vector["fast"], vector["skipped"] = run_vector_env(env, rng, args.seconds, occupancy=occupancy)
+            vector["in_flight"] = occupancy["in_flight"]
+            vector["at_in_flight"] = run(max(1, round(occupancy["in_flight"])), args.seconds)
             env.unwrapped.runner.fast_forward = False
             vector["stepped"], _ = run_vector_env(env, rng, args.seconds)
             env.unwrapped.runner.fast_forward = True
@@ -196,7 +203,12 @@ def main() -> None:
     print(f"space_step_floor_n{n}_primitives_per_s {vector['floor']:.0f}")
     print(f"space_step_floor_ratio {vector['floor'] / vector['base']:.3f}")
     print(f"solo_drive_n{n}_primitives_per_s {vector['solo']:.0f}")
-    print(f"solo_drive_ratio {vector['solo'] / vector['base']:.3f}", flush=True)
+    print(f"solo_drive_ratio {vector['solo'] / vector['base']:.3f}")
+    m = round(vector["in_flight"])
+    print(f"vector_env_mean_fields_in_flight {vector['in_flight']:.0f}")
+    print(f"bench_sim fields={m} workers=1 steps_per_s={vector['at_in_flight']:.0f}")
+    bound = vector["at_in_flight"] / vector["base"] / (1.0 - vector["skipped"])
+    print(f"occupancy_bound_ratio {bound:.3f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -234,6 +234,8 @@ class SoloRunner:
         self.attempt_primitives = np.zeros(n, dtype=np.int64)
         self.fast_forward = truth is None and not fields.robot.eccentric_turn
         self.skipped = 0
+        self.iterations = 0  # primitives the fields in flight were stepped together (benchmarks/bench_sim.py)
+        self.stepped = 0  # field-primitives stepped in them
 
     def place(self, idx):
         """New attempts on fields idx (already placed); their (states, true states)."""
@@ -265,6 +267,8 @@ class SoloRunner:
                     if not len(live[0]):
                         break
             fields, _, start, done, attempt = live
+            self.iterations += 1
+            self.stepped += len(fields)
             out = self.fields.drive(fields)
             done += 1
             attempt += 1
