@@ -15,6 +15,7 @@ COMMANDS = [
     "experiment",
     "serve",
     "sweep",
+    "lessons",
 ]
 
 

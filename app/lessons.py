@@ -103,7 +103,9 @@ class Lesson(_Strict):
             patch = SettingsPatch.model_validate(self.settings)
             return TrainSettings().merged(patch.changes())
         except ValidationError as exc:
-            raise ValueError(f"settings: {exc.errors()[0]['loc']}: {exc.errors()[0]['msg']}") from None
+            err = exc.errors()[0]
+            where = ".".join(str(x) for x in err.get("loc", ()))
+            raise ValueError(f"settings.{where}: {err['msg']}" if where else f"settings: {err['msg']}") from None
 
     def brief(self) -> dict:
         return {"id": self.id, "title": self.title, "section": self.section, "summary": self.summary}
@@ -143,8 +145,9 @@ def read_lesson(path: Path) -> Lesson:
         raise ValueError(f"{path}: not JSON ({exc})") from None
     except ValidationError as exc:
         err = exc.errors()[0]
-        where = ".".join(str(x) for x in err.get("loc", ())) or "lesson"
-        raise ValueError(f"{path}: {where}: {err.get('msg')}") from None
+        where = ".".join(str(x) for x in err.get("loc", ()))
+        msg = str(err.get("msg", "")).removeprefix("Value error, ")
+        raise ValueError(f"{path}: {where}: {msg}" if where else f"{path}: {msg}") from None
 
 
 @lru_cache(maxsize=4)
@@ -152,8 +155,13 @@ def load_lessons(folder: str | None = None) -> dict[str, Lesson]:
     """Every lesson of the folder, by id, in file-name order; ValueError on a bad file or a
     repeated id (``create_app`` loads them, so the server does not start with a broken lesson)."""
     root = Path(folder) if folder else lesson_folder()
+    if not root.is_dir():
+        raise FileNotFoundError(f"no lessons folder {root}")
+    paths = sorted(root.glob("*.json"), key=lambda p: (len(p.name.split("-")[0]), p.name))
+    if not paths:
+        raise FileNotFoundError(f"no lesson files (*.json) in {root}")
     out: dict[str, Lesson] = {}
-    for path in sorted(root.glob("*.json"), key=lambda p: (len(p.name.split("-")[0]), p.name)):
+    for path in paths:
         lesson = read_lesson(path)
         if lesson.id in out:
             raise ValueError(f"{path}: lesson id {lesson.id!r} is used twice")

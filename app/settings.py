@@ -114,6 +114,8 @@ class ServeSettings(BaseModel):
     without one. Printable, no spaces, at least 8 characters."""
     viser_controls: bool | None = None
     "Show the viser panel's controls (None: on loopback yes, exposed no: the viser port has no token)."
+    lessons_dir: str | None = None
+    "A folder of lesson files to offer instead of the lessons that ship with lem-soccer (docs/lessons.md)."
 
     @property
     def exposed(self) -> bool:

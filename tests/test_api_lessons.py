@@ -225,3 +225,48 @@ def test_the_server_keeps_comparison_runs_on_the_way_out(tmp_path):
         c.post("/api/control/step", params={"unit": "attempt"})
     reasons = [x["reason"] for x in services.runs.list()]
     assert any(r.startswith("server stopped (comparison primitive") for r in reasons)
+
+
+def write_lesson(folder, name: str, **changes) -> dict:
+    doc = json.loads(load_lessons()["2"].model_dump_json())
+    doc.update(changes)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / name).write_text(json.dumps(doc))
+    return doc
+
+
+def test_a_server_can_offer_a_folder_of_its_own_lessons(tmp_path):
+    own = tmp_path / "own"
+    write_lesson(own, "1-mine.json", id="mine", title="My lesson")
+    services = Services(ServeSettings(viser=False, checkpoint_interval_s=0, lessons_dir=str(own)),
+                        TrainSettings(fields=16))
+    with TestClient(create_app(services=services)) as c:
+        assert [x["id"] for x in c.get("/api/lessons").json()["lessons"]] == ["mine"]
+        assert c.get("/api/lessons/2").status_code == 404
+        r = c.post("/api/lessons/mine/start")
+        assert r.status_code == 200 and r.json()["status"]["lesson"] == "mine"
+    broken = tmp_path / "broken"
+    write_lesson(broken, "1-bad.json", id="bad", settings={"curriculum": "nope"})
+    with pytest.raises(ValueError, match="1-bad.json: settings"):
+        create_app(services=Services(ServeSettings(viser=False, checkpoint_interval_s=0, lessons_dir=str(broken))))
+    with pytest.raises(FileNotFoundError, match="no lessons folder"):
+        create_app(services=Services(ServeSettings(viser=False, checkpoint_interval_s=0,
+                                                   lessons_dir=str(tmp_path / "missing"))))
+
+
+def test_lemsoccer_lessons_lists_them_and_checks_files(tmp_path, capsys):
+    from app.cli import main
+
+    assert main(["lessons"]) == 0
+    out = capsys.readouterr().out
+    assert all(x.title in out for x in load_lessons().values())
+    good = tmp_path / "good"
+    write_lesson(good, "1-good.json", id="good")
+    bad = tmp_path / "bad"
+    write_lesson(bad, "1-bad.json", id="bad", evaluations=[{"label": "x", "table": "missing"}])
+    assert main(["lessons", "--check", str(good / "1-good.json")]) == 0
+    assert "ok: lesson good" in capsys.readouterr().out
+    assert main(["lessons", "--check", str(good / "1-good.json"), str(bad / "1-bad.json")]) == 2
+    err = capsys.readouterr().err
+    assert "1-bad.json" in err and "missing" in err and "Traceback" not in err
+    assert main(["lessons", "--dir", str(bad)]) == 2

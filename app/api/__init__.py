@@ -59,8 +59,8 @@ def add_docs(app: FastAPI) -> None:
 
 
 def create_app(services: Services | None = None, settings: ServeSettings | None = None) -> FastAPI:
-    load_lessons()  # a broken lesson file stops the server here, naming the file and the field
     services = services or Services(settings or ServeSettings.from_env())
+    load_lessons(services.settings.lessons_dir)  # a broken lesson file stops the server here, naming it
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):

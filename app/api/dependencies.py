@@ -8,6 +8,7 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request
 
+from ..lessons import load_lessons
 from ..services import Services
 from ..settings import ServeSettings
 from ..worker import Busy, Conflict, Refused, TrainingWorker
@@ -29,7 +30,13 @@ def get_worker(request: Request) -> TrainingWorker:
     return request.app.state.services.worker
 
 
+def get_lessons(request: Request) -> dict:
+    """The lessons this server offers (``--lessons DIR``, else the built-in ones), by id."""
+    return load_lessons(request.app.state.services.settings.lessons_dir)
+
+
 ServicesDep = Annotated[Services, Depends(get_services)]
+LessonsDep = Annotated[dict, Depends(get_lessons)]
 ServeSettingsDep = Annotated[ServeSettings, Depends(get_serve_settings)]
 WorkerDep = Annotated[TrainingWorker, Depends(get_worker)]
 TOKEN_REQUIRED = Depends(require_token)

@@ -48,6 +48,9 @@ def register(sub) -> None:
     p.add_argument("--viser-controls", action=argparse.BooleanOptionalAction, default=None,
                    help="show the controls in the viser panel (default: on 127.0.0.1 yes; exposed no, as the"
                         " viser port has no token: anyone who reaches it could steer)")
+    p.add_argument("--lessons", default=None, metavar="DIR",
+                   help="offer the lesson files of DIR instead of the built-in ones (or LEMSOCCER_LESSONS_DIR;"
+                        " check them first with lemsoccer lessons --check)")
     p.add_argument("--insecure-no-token", action="store_true",
                    help="bind another address without a token: anyone who reaches the port can steer (not for a class)")
     p.set_defaults(func=run)
@@ -125,12 +128,15 @@ def run(args) -> int:
                                           autostart=True if args.autostart and not args.paused else None,
                                           token=args.token or None,
                                           viser_controls=args.viser_controls, run_dir=args.run_dir,
-                                          checkpoint_interval_s=args.checkpoint_every_s)
+                                          checkpoint_interval_s=args.checkpoint_every_s, lessons_dir=args.lessons)
         if settings.run_dir is None:
             settings = settings.model_copy(update={"run_dir": DEFAULT_RUN_DIR})
         train = TrainSettings(**flags)
     except ValidationError as exc:
         raise ValueError(str(exc)) from None
+    from ..lessons import load_lessons
+
+    load_lessons(settings.lessons_dir)  # a missing folder or a broken lesson: one line, exit 2, before any port
     if settings.exposed and settings.token is None and not args.insecure_no_token:
         print(f"lemsoccer serve: error: --host {settings.host} lets other machines reach the dashboard, so its "
               f"controls need a token: {TOKEN_HINT}; or keep the default --host 127.0.0.1", file=sys.stderr)

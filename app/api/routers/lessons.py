@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, Path, Query
 
-from ...lessons import Lesson, load_lessons
-from ..dependencies import TOKEN_REQUIRED, WorkerDep, run_command
+from ...lessons import Lesson
+from ..dependencies import TOKEN_REQUIRED, LessonsDep, WorkerDep, run_command
 from ..schemas import CurrentLesson, LessonStarted, Lessons, Metrics, Place, Status
 from .metrics import metrics_json
 
@@ -14,17 +14,16 @@ router = APIRouter(prefix="/api", tags=["lessons"])
 LessonId = Path(pattern=r"^[a-z0-9-]{1,24}$", description="a lesson's id, as GET /api/lessons lists it")
 
 
-def _lesson(lesson_id: str):
-    lessons = load_lessons()
+def _lesson(lessons: dict, lesson_id: str):
     if lesson_id not in lessons:
         raise HTTPException(status_code=404, detail=f"no lesson {lesson_id!r}; the lessons are {', '.join(lessons)}")
     return lessons[lesson_id]
 
 
 @router.get("/lessons", response_model=Lessons)
-def lessons() -> dict:
+def lessons(offered: LessonsDep) -> dict:
     """Every lesson, in order: id, title, the paper's section, its argument in one sentence."""
-    return {"lessons": [x.brief() for x in load_lessons().values()]}
+    return {"lessons": [x.brief() for x in offered.values()]}
 
 
 @router.get("/lessons/current", response_model=CurrentLesson)
@@ -49,19 +48,19 @@ def comparison_metrics(worker: WorkerDep, label: str = Path(max_length=40),
 
 
 @router.get("/lessons/{lesson_id}", response_model=Lesson, responses={404: {"description": "no such lesson"}})
-def lesson(lesson_id: str = LessonId) -> dict:
+def lesson(offered: LessonsDep, lesson_id: str = LessonId) -> dict:
     """One lesson, whole: settings, steps, what to see, the question and its answer,
     comparison runs and evaluations (the schema: docs/lessons.md)."""
-    return _lesson(lesson_id).model_dump()
+    return _lesson(offered, lesson_id).model_dump()
 
 
 @router.post("/lessons/{lesson_id}/start", response_model=LessonStarted, dependencies=[TOKEN_REQUIRED],
              responses={404: {"description": "no such lesson"}})
-async def start(worker: WorkerDep, lesson_id: str = LessonId) -> dict:
+async def start(worker: WorkerDep, offered: LessonsDep, lesson_id: str = LessonId) -> dict:
     """Load a lesson: the current run (and the comparison runs of a lesson before) is saved
     first (``GET /api/runs``), then its settings over the defaults, a fresh run and its
     comparison runs; idle at step 0 (press start)."""
-    x = _lesson(lesson_id)
+    x = _lesson(offered, lesson_id)
     snap = await run_command(worker, "lesson", x)
     return {"lesson": x.model_dump(), "status": snap.status}
 
