@@ -22,7 +22,7 @@ from core.experiments.controllers import CONTROLLERS
 from core.learning.config import TrainConfig
 from core.sim.robot import ROBOTS
 
-from .settings import SettingsPatch, TrainSettings
+from .settings import SettingsPatch, TrainSettings, train_config
 
 PANELS = ("scene", "status", "controls", "camera", "curriculum", "curve", "q-heatmap", "evaluate", "runs",
           "legend", "lesson")
@@ -114,8 +114,6 @@ class Lesson(_Strict):
 def comparison_config(settings: TrainSettings, c: Comparison) -> TrainConfig:
     """A comparison run's trainer config: the lesson run's (all its fields, even in watch
     mode) with the comparison's own settings on top; ValueError naming a bad one."""
-    from .session import train_config
-
     base = train_config(settings.merged({"mode": "fast"}))
     names = {f.name for f in dataclasses.fields(TrainConfig)}
     unknown = sorted(set(c.settings) - names)

@@ -161,13 +161,13 @@ class EvaluationJob:
             q = snap.learner_table.copy()
             how = settings
         else:
-            found = [c for c in snap.comparisons if c.label == table]
-            if not found:
+            found = snap.comparison(table)
+            if found is None:
                 names = ", ".join(["learner"] + [c.label for c in snap.comparisons])
                 raise ValueError(f"no table {table!r}: the tables are {names}")
             if controller != "learned":
                 raise ValueError("a comparison run's table is evaluated with controller 'learned'")
-            q, how = found[0].q.copy(), found[0].config  # judged as it was trained
+            q, how = found.q.copy(), found.config  # judged as it was trained
         ctrl = make_controller(controller, self.params, qtable=q if controller == "learned" else None)
         request = {"controller": controller, "episodes": int(episodes), "seed": int(seed), "starts": starts,
                    "mapper": how["mapper"], "noise": how["noise"], "robot": robot or how["robot"],

@@ -32,7 +32,7 @@ from core.sim.world import GOAL, NONE, OUT, World
 from core.spaces.actions import LEFT_COMMAND, RIGHT_COMMAND
 
 from .comparisons import ComparisonRun, build_runs
-from .settings import CONFIG_SETTINGS, TrainSettings
+from .settings import CONFIG_SETTINGS, TrainSettings, train_config
 
 LAYOUT = ("fields", "mode")
 LIVE = ("alpha", "gamma", "dt")
@@ -43,12 +43,8 @@ START_BATCH = 64  # watch-mode starts drawn at a time (the sequence does not dep
 MAX_STARTS = 4096  # chosen: the watch-mode start sequence repeats after this many (all kept in memory)
 
 
-def train_config(s: TrainSettings) -> TrainConfig:
-    """The trainer's config: every TrainConfig setting of ``s`` (one field in watch mode)."""
-    given = {k: getattr(s, k) for k in CONFIG_SETTINGS}
-    return TrainConfig(**{**given, "fields": 1 if s.mode == "watch" else s.fields}).validate()
-
-
+class NeedsWatchMode(ValueError):
+    """Placing robot and ball needs watch mode with a fixed policy (the run state does not fit)."""
 
 
 def transplant(old: Trainer, new: Trainer) -> None:
@@ -299,16 +295,16 @@ class Session:
             self.settings, self.trainer, self.player, self.lesson, self.comparisons = old
             raise
 
-    def end_lesson(self) -> list[ComparisonRun]:
-        """No lesson any more; the settings and the run stay. Returns the comparison runs it drops."""
-        dropped, self.comparisons, self.lesson = self.comparisons, [], None
-        return dropped
+    def end_lesson(self) -> None:
+        """No lesson any more (its comparison runs are dropped); the settings and the run stay."""
+        self.comparisons, self.lesson = [], None
 
     def place(self, robot, ball) -> None:
         """Put field 0's robot at ``robot`` (x, y, theta) and the ball at ``ball`` (x, y) and
-        begin an attempt there (watch mode with a fixed policy). ValueError says why not."""
+        begin an attempt there (watch mode with a fixed policy: else NeedsWatchMode); ValueError
+        names an impossible placement."""
         if self.player is None:
-            raise ValueError("placing works in watch mode with a fixed policy (greedy, uploaded, servo1, servo2, "
+            raise NeedsWatchMode("placing works in watch mode with a fixed policy (greedy, uploaded, servo1, servo2, "
                              "fuzzy), not while the learner drives: set mode 'watch' and a policy")
         robot, ball = check_placement(robot, ball, self.params)
         self.player._new_attempt((np.array(robot[:2]), robot[2], np.array(ball)))

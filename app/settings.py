@@ -17,11 +17,13 @@ from typing import Literal, Optional
 from pydantic import BaseModel, ConfigDict, Field, create_model
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from core.learning.config import TrainConfig
+
 from .ports import is_loopback
 from .train_fields import DASHBOARD_ONLY, MAX_FIELDS, MODES, POLICIES, specs
 
 __all__ = ["CONFIG_SETTINGS", "MAX_FIELDS", "MODES", "POLICIES", "ServeEnvironment", "ServeSettings", "SettingsPatch",
-           "TrainSettings", "setting_rows", "settings_models"]
+           "TrainSettings", "setting_rows", "settings_models", "train_config"]
 
 
 class _TrainSettingsBase(BaseModel):
@@ -73,6 +75,12 @@ def settings_models(fields=None) -> tuple[type[BaseModel], type[BaseModel]]:
 TrainSettings, SettingsPatch = settings_models()
 CONFIG_SETTINGS = tuple(s.name for s in specs() if s.extra.dashboard)
 "The settings that are TrainConfig fields (passed on to the trainer), in TrainConfig's order."
+
+
+def train_config(s: TrainSettings) -> TrainConfig:
+    """The trainer's config: every TrainConfig setting of ``s`` (one field in watch mode)."""
+    given = {k: getattr(s, k) for k in CONFIG_SETTINGS}
+    return TrainConfig(**{**given, "fields": 1 if s.mode == "watch" else s.fields}).validate()
 
 
 class ServeSettings(BaseModel):

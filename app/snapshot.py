@@ -66,6 +66,10 @@ class Snapshot:
     lesson: object = None          # the lesson in progress (app/lessons.py Lesson), if any
     comparisons: tuple = ()        # its comparison runs (app/comparisons.py ComparisonView)
 
+    def comparison(self, label: str):
+        """The lesson's comparison run of that label (a ``ComparisonView``), or None."""
+        return next((c for c in self.comparisons if c.label == label), None)
+
     @property
     def learner_table(self) -> np.ndarray:
         """The learner's Q-table (``q`` is the driver's: an uploaded table in watch mode)."""
@@ -191,7 +195,6 @@ def comparison_views(runs) -> tuple[ComparisonView, ...]:
     for r in runs:
         t = r.trainer
         lr = learner_summary(t)
-        lr["sum_max_q"] = finite(lr["sum_max_q"])
         c = t.config
         config = {"mapper": c.mapper, "noise": c.noise, "robot": c.robot, "actions": c.actions}
         out.append(ComparisonView(r.label, r.note, dict(r.overrides), lr, config, t.q.copy(), t.metrics,

@@ -25,7 +25,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from . import snapshot as snap
-from .session import EXPERIMENT, STEP_UNITS, Session
+from .session import EXPERIMENT, STEP_UNITS, NeedsWatchMode, Session
 from .settings import TrainSettings
 
 
@@ -161,8 +161,7 @@ class TrainingWorker:
                              f"field 0's {unit} has not ended yet")
 
     def _cmd_reset(self) -> None:
-        kept = self._keep_run("reset")
-        self._keep_comparisons("reset")
+        kept, _ = self._keep_all("reset")
         self.session.reset()
         self.run_state = "idle"
         self._rate_mark = (time.perf_counter(), 0)
@@ -181,14 +180,11 @@ class TrainingWorker:
             raise Refused(validation_reason(exc)) from None
         old = self.session.settings
         new_experiment = [k for k in EXPERIMENT if getattr(old, k) != getattr(new, k)]
-        kept = self._keep_run("changed " + ", ".join(new_experiment)) if new_experiment else None
-        kept_runs = self._keep_comparisons("changed " + ", ".join(new_experiment)) if new_experiment else []
+        kept, kept_runs = self._keep_all("changed " + ", ".join(new_experiment)) if new_experiment else (None, [])
         try:
             changed = self.session.apply(new)
         except (ValueError, ImportError) as exc:
-            for k in [kept, *kept_runs]:
-                if k is not None:
-                    self.runs.discard(k["id"])  # the run it holds is still the current one
+            self._forget(kept, kept_runs)  # the runs they hold are still the current ones
             raise Refused(str(exc)) from None
         if changed:
             self._rate_mark = (time.perf_counter(), self.session.driver.primitives)
@@ -197,14 +193,11 @@ class TrainingWorker:
 
     def _cmd_lesson(self, lesson) -> None:
         """Load a lesson (app/lessons.py): the run and its comparison runs are saved first."""
-        kept = self._keep_run(f"lesson {lesson.id} started")
-        kept_runs = self._keep_comparisons(f"lesson {lesson.id} started")
+        kept, kept_runs = self._keep_all(f"lesson {lesson.id} started")
         try:
             self.session.start_lesson(lesson)
         except (ValueError, ImportError) as exc:
-            for k in [kept, *kept_runs]:
-                if k is not None:
-                    self.runs.discard(k["id"])
+            self._forget(kept, kept_runs)
             raise Refused(str(exc)) from None
         self.run_state = "idle"
         self._rate_mark = (time.perf_counter(), 0)
@@ -224,9 +217,27 @@ class TrainingWorker:
     def _cmd_place(self, robot, ball) -> None:
         try:
             self.session.place(robot, ball)
+        except NeedsWatchMode as exc:
+            raise Conflict(str(exc)) from None
         except ValueError as exc:
-            raise (Conflict if "watch mode" in str(exc) else Refused)(str(exc)) from None
+            raise Refused(str(exc)) from None
         self._message = None
+
+    def _keep_all(self, reason: str) -> tuple[dict | None, list[dict]]:
+        """Save the learner's run and the lesson's comparison runs before something replaces them;
+        if one cannot be saved, none is kept and the command is refused (nothing changes)."""
+        kept = self._keep_run(reason)
+        try:
+            return kept, self._keep_comparisons(reason)
+        except Refused:
+            self._forget(kept, [])
+            raise
+
+    def _forget(self, kept: dict | None, kept_runs: list[dict]) -> None:
+        """Take back saved copies of runs that stay current after all (the command failed)."""
+        for k in [kept, *kept_runs]:
+            if k is not None:
+                self.runs.discard(k["id"])
 
     def _keep_comparisons(self, reason: str) -> list[dict]:
         """Save the lesson's comparison runs before they are replaced (those worth keeping)."""
@@ -238,8 +249,7 @@ class TrainingWorker:
             try:
                 kept.append(self.runs.save(c.trainer, c.settings(base), f"{reason} ({c.describe()})"))
             except OSError as exc:
-                for k in kept:
-                    self.runs.discard(k["id"])
+                self._forget(None, kept)
                 raise Refused(f"could not save comparison run {c.label} first ({type(exc).__name__}: {exc}); "
                               "nothing changed") from None
         return kept

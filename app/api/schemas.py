@@ -264,7 +264,7 @@ class ComparisonInfo(BaseModel):
     label: str = Field(description="its name (the curve's legend, an evaluation's table)")
     note: str = Field(description="what it stands for")
     settings: dict = Field(description="its settings that differ from the lesson run's")
-    learner: dict = Field(description="its counters and curriculum, as status.learner")
+    learner: Learner = Field(description="its counters and curriculum, as status.learner")
 
 
 class CurrentLesson(BaseModel):

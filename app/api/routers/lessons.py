@@ -40,11 +40,10 @@ def comparison_metrics(worker: WorkerDep, label: str = Path(max_length=40),
                        max_points: int | None = Query(None, ge=2, le=100_000,
                                                       description="thin to about this many records (shifts kept)")):
     """A comparison run's learning curve (as ``GET /api/metrics``), for the page's overlay."""
-    snap = worker.snapshot
-    found = [c for c in snap.comparisons if c.label == label]
-    if not found:
+    found = worker.snapshot.comparison(label)
+    if found is None:
         raise HTTPException(status_code=404, detail=f"no comparison run {label!r} in the current lesson")
-    return metrics_json(found[0].metric_rows(), found[0].learner, max_points)
+    return metrics_json(found.metric_rows(), found.learner, max_points)
 
 
 @router.get("/lessons/{lesson_id}", response_model=Lesson, responses={404: {"description": "no such lesson"}})
