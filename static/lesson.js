@@ -337,12 +337,20 @@
   // ----------------------------------------------------------- the curve
   async function refreshCurves() {
     if (!L.current) { if (L.curves.size) { L.curves.clear(); drawCurve(); } return; }
+    let fetched = false;
     await Promise.all(L.current.comparisons.map(async (c) => {
+      // a curve gains a record only with a LEM check: fetch it again only after the run's updates moved on
+      const live = L.comparisons.find((k) => k.label === c.label);
+      const mark = live ? live.learner.updates : null;
+      const have = L.curves.get(c.label);
+      if (have && mark !== null && have.mark === mark) return;
       try {
-        L.curves.set(c.label, await api("GET", `/api/lessons/current/comparisons/${encodeURIComponent(c.label)}/metrics?max_points=300`));
+        const m = await api("GET", `/api/lessons/current/comparisons/${encodeURIComponent(c.label)}/metrics?max_points=300`);
+        L.curves.set(c.label, { ...m, mark });
+        fetched = true;
       } catch (e) { /* the next round */ }
     }));
-    drawCurve();
+    if (fetched) drawCurve();
   }
 
   curveHooks.push(() => {
