@@ -20,6 +20,12 @@ as ``key value`` lines:
   (``World.drive`` at constant velocities: physics and batch I/O only), and
   ``vector_env_pymunk_ratio``; ``bench_sim_pymunk_ratio``: the training fields' own figure (mapper
   and action rule included) against it.
+* the bounds: ``space_step_floor`` (``cpSpaceStep`` alone on 1024 one-field spaces),
+  ``solo_drive`` (the exact design's physics and per-primitive arithmetic at full width),
+  ``occupancy_bound_ratio`` (the training loop at the vector env's mean width), and where one
+  vector step's time goes against the time it may take at 0.9 (``vector_env_*_ms_per_step``,
+  ``run_vector_budget``): ``physics_bound_ratio`` if nothing but the physics and the env's
+  own work outside the runner took time, ``physics_mapper_bound_ratio`` with the mapper too.
 """
 from __future__ import annotations
 
@@ -145,14 +151,66 @@ def run_solo_drive(fields: int, seconds: float, seed: int = 0, clock=time.perf_c
     for i in range(fields):
         solo.place(i, robot[i], float(theta[i]), ball[i])
     idx = np.arange(fields)
-    solo.begin(idx, rng.integers(9, size=fields))
+    fl, it = np.empty((fields, 11)), np.zeros((fields, 10), dtype=np.int64)
+    solo.gather(idx, rng.integers(9, size=fields), fl)
+    it[:, 0] = idx
+    spaces = [solo._spaces[i] for i in range(fields)]
     steps = 0
     t0 = clock()
     while clock() - t0 < seconds:
         for _ in range(20):
-            solo.drive(idx)
+            solo.drive(fl, it, spaces)
         steps += 20 * fields
     return steps / (clock() - t0)
+
+
+def run_vector_budget(env, rng, seconds: float, base: float, target: float = 0.9) -> dict:
+    """Where one vector step's time goes, with random actions, against the time it may take at
+    ``target`` x ``base`` field-primitives/s: the physics (``SoloFields.step_spaces``: three C
+    calls per field in flight), the mapper, and the env's own work outside ``SoloRunner.run``
+    (resets, infos). Timed by wrapping those calls (about 1 us each, a few a primitive)."""
+    u = env.unwrapped
+    runner, fields, mapping = u.runner, u.fields, u.runner.mapping
+    spent = {"physics": 0.0, "mapper": 0.0, "run": 0.0}
+
+    def timed(key, fn):
+        def call(*a):
+            t = time.perf_counter()
+            try:
+                return fn(*a)
+            finally:
+                spent[key] += time.perf_counter() - t
+        return call
+
+    fields.step_spaces = timed("physics", fields.step_spaces)
+    mapping.map = timed("mapper", mapping.map)
+    runner.run = timed("run", runner.run)
+    n, prims, steps, it0, st0 = env.num_envs, 0, 0, runner.iterations, runner.stepped
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        prims += int(env.step(rng.integers(9, size=n))[4]["primitive_steps"].sum())
+        steps += 1
+    total = time.perf_counter() - t0
+    for name in ("step_spaces", "map", "run"):
+        for obj in (fields, mapping, runner):
+            obj.__dict__.pop(name, None)
+    iters = (runner.iterations - it0) / steps
+    width = max(1, round((runner.stepped - st0) / max(runner.iterations - it0, 1)))
+    a, b, c = np.ones(width), np.ones(width), np.empty(width)
+    reps = 20000
+    t = time.perf_counter()
+    for _ in range(reps):
+        np.multiply(a, b, out=c)
+    per_call = (time.perf_counter() - t) / reps
+    ms = {k: 1e3 * v / steps for k, v in spent.items()}
+    out = {"step": 1e3 * total / steps, "budget": 1e3 * prims / steps / (target * base), "iterations": iters,
+           "physics": ms["physics"], "mapper": ms["mapper"], "outside": 1e3 * total / steps - ms["run"],
+           "numpy_call_us": 1e6 * per_call, "width": width, "prims": prims / steps}
+    fixed = out["physics"] + out["outside"]
+    out["left_us"] = 1e3 * (out["budget"] - fixed) / iters
+    out["physics_bound"] = out["prims"] / (fixed / 1e3) / base
+    out["physics_mapper_bound"] = out["prims"] / ((fixed + out["mapper"]) / 1e3) / base
+    return out
 
 
 def _worker(args):
@@ -181,6 +239,7 @@ def main() -> None:
             env.unwrapped.runner.fast_forward = False
             vector["stepped"], _ = run_vector_env(env, rng, args.seconds)
             env.unwrapped.runner.fast_forward = True
+            vector["budget"] = run_vector_budget(env, rng, args.seconds, rate)
             # the same comparison in this process's CPU time, the two alternating in rounds
             cpu = time.process_time
             rounds = [(run(fields, args.seconds / 3, clock=cpu), run_vector_env(env, rng, args.seconds / 3, cpu)[0])
@@ -209,6 +268,17 @@ def main() -> None:
     print(f"bench_sim fields={m} workers=1 steps_per_s={vector['at_in_flight']:.0f}")
     bound = vector["at_in_flight"] / vector["base"] / (1.0 - vector["skipped"])
     print(f"occupancy_bound_ratio {bound:.3f}", flush=True)
+    b = vector["budget"]
+    print(f"vector_env_ms_per_step {b['step']:.2f}")
+    print(f"vector_env_ms_per_step_at_0.9 {b['budget']:.2f}")
+    print(f"vector_env_primitive_batches_per_step {b['iterations']:.1f}")
+    print(f"vector_env_physics_ms_per_step {b['physics']:.2f}")
+    print(f"vector_env_outside_run_ms_per_step {b['outside']:.2f}")
+    print(f"vector_env_mapper_ms_per_step {b['mapper']:.2f}")
+    print(f"vector_env_left_us_per_primitive_batch_at_0.9 {b['left_us']:.1f}")
+    print(f"numpy_call_us_at_width_{b['width']} {b['numpy_call_us']:.2f}")
+    print(f"physics_bound_ratio {b['physics_bound']:.3f}")
+    print(f"physics_mapper_bound_ratio {b['physics_mapper_bound']:.3f}", flush=True)
 
 
 if __name__ == "__main__":

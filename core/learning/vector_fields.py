@@ -17,6 +17,8 @@ is bought with speed (benchmarks/bench_sim.py).
 """
 from __future__ import annotations
 
+from itertools import compress
+
 import numpy as np
 import pymunk.batch as pb
 from pymunk._chipmunk_cffi import ffi, lib
@@ -24,7 +26,7 @@ from pymunk._chipmunk_cffi import ffi, lib
 from core.learning.runner import action_cap, action_ends
 from core.params import Params
 from core.sim.robot import RobotModel
-from core.sim.world import World, ball_after_step, outcome_codes
+from core.sim.world import NONE, World, ball_after_step, outcome_codes
 from core.spaces.actions import LEFT_COMMAND, RIGHT_COMMAND
 
 _SET = pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
@@ -59,11 +61,21 @@ class FieldView:
         return np.cos(self.robot_theta), np.sin(self.robot_theta)
 
 
+# Columns of the float table of the fields in flight (``SoloRunner.run``): robot x, y and ball
+# x, y side by side (the rows of ``outcome_codes``), ball velocity, v and omega together (the
+# still-frame test), and cos/sin of the heading, computed once a primitive (next velocities, mapper).
+_RX, _RY, _BX, _BY, _TH, _BVX, _BVY, _V, _W, _COS, _SIN = range(11)
+# ... and of its int table: field index, place in the run's idx, start state, primitives of the
+# action and of the attempt, primitives apart, and the action's end (filled when it ends)
+_FI, _J, _START, _DONE, _ATT, _APART, _NEXT, _TRUE, _OUT, _TRUNC = range(10)
+
+
 class SoloFields:
     """N fields, each a ``World(1)`` (its own pymunk space, at the origin), stepped together.
 
     ``robot_xy``, ``robot_theta``, ``ball_xy``, ``ball_v`` are (N, ...) arrays changed in place
-    only (``FieldView`` and the mappers read them). ``rngs[i]`` draws field i's eccentric ball turns."""
+    only (``FieldView`` and the mappers read them); ``SoloRunner.run`` works on a compact table
+    of the fields in flight and writes them back. ``rngs[i]`` draws field i's eccentric ball turns."""
 
     def __init__(self, n: int, params: Params, robot: RobotModel):
         self.n, self.params, self.robot = int(n), params, robot
@@ -75,14 +87,12 @@ class SoloFields:
         self.robot_theta = np.zeros(self.n)
         self.ball_xy = np.zeros((self.n, 2))
         self.ball_v = np.zeros((self.n, 2))
-        self._speed, self._turn = self.worlds[0].wheel_velocities(LEFT_COMMAND, RIGHT_COMMAND)
-        self._v = np.zeros(self.n)  # Eqn 9 speeds of the action in flight
-        self._w = np.zeros(self.n)
+        self.speed, self.turn = self.worlds[0].wheel_velocities(LEFT_COMMAND, RIGHT_COMMAND)  # Eqn 9, by action
         # primitives stepped in a row with the bounding boxes of ball and robot apart (no contact,
         # so after ``collision_persistence`` of them the space holds no cached contact either)
         self.apart = np.zeros(self.n, dtype=np.int64)
         self._apart_at = np.hypot(self.p.robot_length, self.p.robot_width) / 2.0 + self.p.ball_radius + 1e-3
-        self._persistence = self.worlds[0].space.collision_persistence
+        self.persistence = self.worlds[0].space.collision_persistence
         # where ball and robot sit in a space's body records (pymunk's iteration order)
         ids = pb.Buffer()
         pb.get_space_bodies(self.worlds[0].space, pb.BodyFields.BODY_ID, ids)
@@ -115,63 +125,85 @@ class SoloFields:
         self.ball_v[i] = 0.0
         self.apart[i] = 0  # contacts cached before the move may linger
 
-    def resting(self, idx: np.ndarray) -> np.ndarray:
-        """Fields of idx where a primitive would change nothing: robot and ball standing (stop-stop,
-        ball at rest), their boxes apart and no contact cached. pymunk's step then only advances
-        its time stamps, which matter only against cached contacts, so every further primitive
-        of the action is the same still frame. Never with an eccentric ball (it draws each step)."""
+    def gather(self, idx: np.ndarray, actions: np.ndarray, fl: np.ndarray) -> None:
+        """Fields idx into the float table ``fl`` (columns ``_RX`` ...), beginning ``actions``."""
+        fl[:, _RX:_BX] = self.robot_xy[idx]
+        fl[:, _BX:_TH] = self.ball_xy[idx]
+        fl[:, _TH] = self.robot_theta[idx]
+        fl[:, _BVX:_V] = self.ball_v[idx]
+        fl[:, _V] = self.speed[actions]
+        fl[:, _W] = self.turn[actions]
+        np.cos(fl[:, _TH], out=fl[:, _COS])
+        np.sin(fl[:, _TH], out=fl[:, _SIN])
+
+    def scatter(self, idx: np.ndarray, fl: np.ndarray) -> None:
+        """The poses and ball velocities of table ``fl`` back to fields idx."""
+        self.robot_xy[idx] = fl[:, _RX:_BX]
+        self.ball_xy[idx] = fl[:, _BX:_TH]
+        self.robot_theta[idx] = fl[:, _TH]
+        self.ball_v[idx] = fl[:, _BVX:_V]
+
+    def resting(self, fl: np.ndarray, apart: np.ndarray) -> np.ndarray:
+        """Rows of the table where a primitive would change nothing: robot and ball standing
+        (stop-stop, ball at rest), their boxes apart and no contact cached. pymunk's step then only
+        advances its time stamps, which matter only against cached contacts, so every further
+        primitive of the action is the same still frame. Never with an eccentric ball (it draws
+        each step)."""
         if self.robot.eccentric_turn:
-            return np.zeros(len(idx), dtype=bool)
-        still = self._v[idx] == 0.0
-        still &= self._w[idx] == 0.0
-        still &= self.apart[idx] >= self._persistence
-        still &= np.logical_and.reduce(self.ball_v[idx] == 0.0, axis=1)
+            return np.zeros(len(fl), dtype=bool)
+        still = np.logical_and.reduce(fl[:, _BVX:_COS] == 0.0, axis=1)
+        still &= apart >= self.persistence
         return still
 
-    def begin(self, idx, actions) -> None:
-        self._v[idx] = self._speed[actions]
-        self._w[idx] = self._turn[actions]
-
-    def drive(self, idx: np.ndarray) -> np.ndarray:
-        """One primitive on fields idx (``World.drive`` of each field's world); their outcome codes."""
-        k = len(idx)
-        p, br, rr = self.p, self._br, self._rr
-        theta, v = self.robot_theta[idx], self._v[idx]
-        rec = self._set_rec[:k]
-        np.multiply(v, np.cos(theta), out=rec[:, rr, 0])
-        np.multiply(v, np.sin(theta), out=rec[:, rr, 1])
-        rec[:, rr, 2] = self._w[idx]
-        rec[:, br, :2] = self.ball_v[idx]
+    def step_spaces(self, spaces: list, k: int) -> np.ndarray:
+        """The physics of one primitive on ``spaces`` (those of the k fields in flight, in table
+        order), with the velocity records ``_set_rec[:k]`` written: three C calls each, the
+        functions behind ``pymunk.batch``. Their body records (k, 2, stride): position, angle, velocity."""
         self._set_buf._float_arr.num = 0
         self._get_buf._float_arr.num = 0
-        each, step, dt = lib.cpSpaceEachBody, lib.cpSpaceStep, p.time_step
+        each, step, dt = lib.cpSpaceEachBody, lib.cpSpaceStep, self.p.time_step
         set_fn, set_data, get_fn, get_data = self._set_fn, self._set_data, self._get_fn, self._get_data
-        spaces = self._spaces
-        for i in idx.tolist():
-            space = spaces[i]
+        for space in spaces:
             each(space, set_fn, set_data)
             step(space, dt)
             each(space, get_fn, get_data)
-        data = np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(k, 2, self._stride)
+        return np.frombuffer(self._get_buf.float_buf(), dtype=np.float64).reshape(k, 2, self._stride)
+
+    def drive(self, fl: np.ndarray, it: np.ndarray, spaces: list) -> np.ndarray:
+        """One primitive on the fields of the tables (``World.drive`` of each field's world, value for
+        value): ``fl`` and the apart counts of ``it`` updated in place; their outcome codes."""
+        k, p, br, rr = len(fl), self.p, self._br, self._rr
+        rec = self._set_rec[:k]
+        np.multiply(fl[:, _V], fl[:, _COS], out=rec[:, rr, 0])
+        np.multiply(fl[:, _V], fl[:, _SIN], out=rec[:, rr, 1])
+        rec[:, rr, 2] = fl[:, _W]
+        rec[:, br, :2] = fl[:, _BVX:_V]
+        data = self.step_spaces(spaces, k)
         pos = self._pos
-        robot_xy, ball_xy = data[:, rr, pos:pos + 2], data[:, br, pos:pos + 2]
-        self.robot_xy[idx] = robot_xy
-        self.robot_theta[idx] = data[:, rr, self._ang]
-        self.ball_xy[idx] = ball_xy
+        fl[:, _RX:_BX] = data[:, rr, pos:pos + 2]
+        fl[:, _BX:_TH] = data[:, br, pos:pos + 2]
+        fl[:, _TH] = data[:, rr, self._ang]
         turn = None
         if self.robot.eccentric_turn:  # each field's generator, one draw per primitive as World(1)
             sd, rngs = self.robot.eccentric_turn, self.rngs
-            turn = np.array([rngs[i].normal(0.0, sd, 1)[0] for i in idx.tolist()])
+            turn = np.array([rngs[i].normal(0.0, sd, 1)[0] for i in it[:, _FI].tolist()])
         vel = data[:, br, self._vel:self._vel + 2]
-        ball_v = np.stack(ball_after_step(vel[:, 0], vel[:, 1], p, turn), axis=1)
-        self.ball_v[idx] = ball_v
-        apart = np.logical_or.reduce(np.abs(ball_xy - robot_xy) > self._apart_at, axis=1)
-        self.apart[idx] = np.where(apart, self.apart[idx] + 1, 0)
-        return outcome_codes(np.concatenate([robot_xy.T, ball_xy.T]), p)
+        fl[:, _BVX], fl[:, _BVY] = ball_after_step(vel[:, 0], vel[:, 1], p, turn)
+        gap = fl[:, _BX:_TH] - fl[:, _RX:_BX]
+        apart = np.logical_or.reduce(np.abs(gap, out=gap) > self._apart_at, axis=1)
+        count = it[:, _APART]
+        count += 1
+        count *= apart
+        np.cos(fl[:, _TH], out=fl[:, _COS])
+        np.sin(fl[:, _TH], out=fl[:, _SIN])
+        return outcome_codes(fl[:, _RX:_TH].T, p)
 
 
 class BatchMapping:
-    """One mapper for all fields (the plain geometric mapper: no generator, per-field arithmetic)."""
+    """One mapper for all fields (the plain geometric mapper: no generator, per-field arithmetic);
+    the fields in flight carry their lost-side memory in the run."""
+
+    reads_fields = False  # maps from the run's table, not from the fields' arrays
 
     def __init__(self, mapper, fields: SoloFields):
         self.mapper, self.fields = mapper, fields
@@ -179,13 +211,22 @@ class BatchMapping:
     def start(self, idx) -> np.ndarray:
         return self.mapper.reset_and_map(self.fields, idx)
 
-    def map(self, idx) -> np.ndarray:
-        return self.mapper.map(self.fields, idx)
+    def memory_of(self, idx) -> np.ndarray:
+        return self.mapper.memory_of(idx)
+
+    def set_memory(self, idx, memory) -> None:
+        self.mapper.set_memory(idx, memory)
+
+    def map(self, fl: np.ndarray, it: np.ndarray, memory: np.ndarray) -> np.ndarray:
+        return self.mapper.states_with(fl[:, _RX:_BX], fl[:, _TH], fl[:, _BX:_TH], memory,
+                                       (fl[:, _COS], fl[:, _SIN]))
 
 
 class FieldMapping:
     """A one-field mapper per field (noise, delay, camera image), each drawing from its field's
-    generator, called as the single environment calls its own."""
+    generator, called as the single environment calls its own, on the fields' arrays."""
+
+    reads_fields = True  # the run writes the poses back every primitive: the mappers read FieldViews
 
     def __init__(self, make, fields: SoloFields):
         self.make = make
@@ -207,9 +248,15 @@ class FieldMapping:
                 out[j] = m.map(view, self._zero)[0]
         return out
 
-    def map(self, idx) -> np.ndarray:
+    def memory_of(self, idx) -> np.ndarray:  # each mapper keeps its own
+        return np.zeros((2, len(idx)), dtype=np.int8)
+
+    def set_memory(self, idx, memory) -> None:
+        pass
+
+    def map(self, fl: np.ndarray, it: np.ndarray, memory: np.ndarray) -> np.ndarray:
         mappers, views = self.mappers, self.views
-        return np.array([mappers[i].map(views[i])[0] for i in idx.tolist()], dtype=np.int64)
+        return np.array([mappers[i].map(views[i])[0] for i in it[:, _FI].tolist()], dtype=np.int64)
 
 
 class SoloRunner:
@@ -217,6 +264,10 @@ class SoloRunner:
     action on each given field and steps the fields in flight until every action has ended.
     ``truth`` (a batched noise-free geometric mapper, or None when the mapping is that one)
     maps every primitive too, as the single environment's truth does.
+
+    The fields in flight live in two tables (floats: poses, velocities, heading; ints: index,
+    counters, the action's end) and the mapper's memory, shrunk as actions end: a few array
+    operations a primitive serve all of them (benchmarks/bench_sim.py).
 
     ``fast_forward``: with the noise-free geometric mapper (a still frame maps to the same state
     and memory), a field that is ``resting`` ends its action at once with the primitives it would
@@ -246,40 +297,60 @@ class SoloRunner:
 
     def run(self, idx: np.ndarray, actions: np.ndarray):
         """(next_state, true_state, outcome, truncated, primitives) of each field of idx, in idx order."""
-        k = len(idx)
-        self.fields.begin(idx, actions)
-        next_state, true_state, prims = (np.zeros(k, dtype=np.int64) for _ in range(3))
-        outcome, truncated = np.zeros(k, dtype=np.int8), np.zeros(k, dtype=bool)
-        # the fields in flight: index, place in idx, start state, primitives of the action and attempt
-        live = [idx, np.arange(k), self.state[idx], np.zeros(k, dtype=np.int64), self.attempt_primitives[idx]]
-        truth, ap, cap = self.truth, self.ap, self.action_cap
-        while len(live[0]):
+        k, f, mapping, truth = len(idx), self.fields, self.mapping, self.truth
+        attempt_cap, cap = self.ap.max_primitives_per_attempt, self.action_cap
+        fl = np.empty((k, _SIN + 1))
+        f.gather(idx, actions, fl)
+        it = np.zeros((k, _TRUNC + 1), dtype=np.int64)
+        it[:, _FI] = idx
+        it[:, _J] = np.arange(k)
+        it[:, _START] = self.state[idx]
+        it[:, _ATT] = self.attempt_primitives[idx]
+        it[:, _APART] = f.apart[idx]
+        memory = mapping.memory_of(idx)
+        done_fl, done_it, done_mem = np.empty_like(fl), np.empty_like(it), np.empty_like(memory)
+        spaces = [f._spaces[i] for i in idx.tolist()]
+
+        def finish(ended):  # rows that ended: to the done tables (by place in idx), out of flight
+            nonlocal fl, it, memory, spaces
+            j = it[ended, _J]
+            done_fl[j], done_it[j], done_mem[:, j] = fl[ended], it[ended], memory[:, ended]
+            keep = ~ended
+            fl, it, memory = fl[keep], it[keep], memory[:, keep]
+            spaces = list(compress(spaces, keep.tolist()))
+
+        while len(fl):
             if self.fast_forward:
-                rest = self.fields.resting(live[0])
+                rest = f.resting(fl, it[:, _APART])
                 if rest.any():  # the rest of the action is still frames: stand through them at once
-                    _, j, start, done, attempt = (a[rest] for a in live)
-                    left = np.minimum(cap - done, ap.max_primitives_per_attempt - attempt)
+                    r = it[rest]
+                    left = np.minimum(cap - r[:, _DONE], attempt_cap - r[:, _ATT])
                     self.skipped += int(left.sum())
-                    next_state[j] = true_state[j] = start
-                    prims[j] = done + left
-                    truncated[j] = attempt + left >= ap.max_primitives_per_attempt
-                    live = [a[~rest] for a in live]
-                    if not len(live[0]):
+                    r[:, _NEXT] = r[:, _TRUE] = r[:, _START]
+                    r[:, _TRUNC] = r[:, _ATT] + left >= attempt_cap
+                    r[:, _DONE] += left
+                    r[:, _OUT] = NONE
+                    it[rest] = r
+                    finish(rest)
+                    if not len(fl):
                         break
-            fields, _, start, done, attempt = live
             self.iterations += 1
-            self.stepped += len(fields)
-            out = self.fields.drive(fields)
-            done += 1
-            attempt += 1
-            new = self.mapping.map(fields)
-            true = new if truth is None else truth.map(self.fields, fields)
-            ended, trunc = action_ends(new, start, out, done, attempt, ap.max_primitives_per_attempt, cap)
+            self.stepped += len(fl)
+            out = f.drive(fl, it, spaces)
+            it[:, _DONE:_APART] += 1
+            if mapping.reads_fields or truth is not None:  # per-field mappers and the truth read the fields' arrays
+                f.scatter(it[:, _FI], fl)
+            new = mapping.map(fl, it, memory)
+            true = new if truth is None else truth.map(f, it[:, _FI])
+            ended, trunc = action_ends(new, it[:, _START], out, it[:, _DONE], it[:, _ATT], attempt_cap, cap)
             if ended.any():
-                j = live[1][ended]
-                next_state[j], true_state[j], prims[j] = new[ended], true[ended], done[ended]
-                outcome[j], truncated[j] = out[ended], trunc[ended]
-                live = [a[~ended] for a in live]
+                it[:, _NEXT], it[:, _TRUE], it[:, _OUT], it[:, _TRUNC] = new, true, out, trunc
+                finish(ended)
+        f.scatter(idx, done_fl)
+        f.apart[idx] = done_it[:, _APART]
+        mapping.set_memory(idx, done_mem)
+        next_state, prims = done_it[:, _NEXT], done_it[:, _DONE]
         self.state[idx] = next_state
         self.attempt_primitives[idx] += prims
-        return next_state, true_state, outcome, truncated, prims
+        return (next_state, done_it[:, _TRUE], done_it[:, _OUT].astype(np.int8), done_it[:, _TRUNC].astype(bool),
+                prims)

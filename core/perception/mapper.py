@@ -337,6 +337,16 @@ class GeometricMapper:
             states[j] = self._states(robot_xy[j], robot_theta[j], ball_xy[j], memory[:, j], seed_memory=True)
         return states, memory
 
+    def states_with(self, robot_xy, robot_theta, ball_xy, memory, heading=None) -> np.ndarray:
+        """States of poses against a lost-side memory (2, N) int8 the caller holds, updated in
+        place: ``map(world, idx)`` for fields whose poses and memory live apart (the vector
+        environment's fields in flight, core/learning/vector_fields.py)."""
+        return self._states(robot_xy, robot_theta, ball_xy, memory, heading)
+
+    def memory_of(self, idx) -> np.ndarray:
+        """A copy of the lost-side memory (2, len(idx)) of fields idx (``set_memory`` puts it back)."""
+        return self._memory[:, idx]
+
     def set_memory(self, idx, memory) -> None:
         """Set the lost-side memory (2, len(idx)) of fields idx, e.g. from ``start_states``."""
         self._memory[:, idx] = memory
