@@ -97,7 +97,6 @@ def test_summing_instead_of_averaging_would_diverge():
     """Why updates of one cell are not summed: 64 summed updates overshoot by 64 alpha."""
     q = new_qtable()
     for _ in range(5):
-        s = np.zeros(64, int)
         err = 1.0 - q[0, 0]
         q[0, 0] += 0.25 * 64 * err  # what a naive np.add.at would do
     assert abs(q[0, 0]) > 1e3
