@@ -33,19 +33,19 @@ def _actions(rng, n):
     return rng.choice(9, size=n, p=p)
 
 
-def _compare(steps, seed=11, **kw):
-    """Step the vector env and N single envs alike (NEXT_STEP: an ended sub-env is reset by the
+def _compare(steps, seed=11, n=N, **kw):
+    """Step the vector env and n single envs alike (NEXT_STEP: an ended sub-env is reset by the
     next step, its action ignored, reward 0); every output of sub-env i must equal single env i's."""
-    venv = gym.make_vec("LemSoccer-v0", num_envs=N, **kw)
-    refs = [gym.make("LemSoccer-v0", **kw) for _ in range(N)]
+    venv = gym.make_vec("LemSoccer-v0", num_envs=n, **kw)
+    refs = [gym.make("LemSoccer-v0", **kw) for _ in range(n)]
     obs, info = venv.reset(seed=seed)
     for i, ref in enumerate(refs):
         _same_as_single(i, obs, info, *ref.reset(seed=seed + i))
     rng = np.random.default_rng(seed)
-    ended = np.zeros(N, dtype=bool)
+    ended = np.zeros(n, dtype=bool)
     resets = 0
     for _ in range(steps):
-        actions = _actions(rng, N)
+        actions = _actions(rng, n)
         obs, rew, term, trunc, info = venv.step(actions)
         assert obs.dtype == np.int64 and rew.dtype == np.float64 and term.dtype == trunc.dtype == np.bool_
         for i, ref in enumerate(refs):
@@ -65,6 +65,12 @@ def _compare(steps, seed=11, **kw):
 @pytest.mark.parametrize("kw", [{}, {"noise": "paper"}])
 def test_sub_env_i_is_the_single_env_seeded_seed_plus_i(kw):
     assert _compare(300, **kw) > 0  # episodes ended and were reset along the way
+
+
+def test_many_fields_ending_at_different_primitives_equal_the_single_envs():
+    """48 sub-envs: the fields in flight shrink batch by batch (core.learning.vector_fields keeps
+    them in compact tables), many ending together; each row must stay with its own field."""
+    assert _compare(25, seed=2, n=48) > 0
 
 
 @pytest.mark.parametrize("kw", [{"robot": "real"}, {"robot": "eccentric-ball"}, {"delay_frames": 2},
