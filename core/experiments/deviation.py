@@ -36,7 +36,7 @@ import numpy as np
 
 from core.experiments.controllers import make_controller
 from core.experiments.evaluate import evaluate, wilson_interval
-from core.experiments.rows import fmt_num, fmt_pct, summary_row, write_csv
+from core.experiments.rows import fixed_width, fmt_num, fmt_pct, summary_row, write_csv
 from core.experiments.sweep.stats import mean_ci
 from core.learning.config import TrainConfig
 from core.learning.training import Trainer
@@ -190,7 +190,7 @@ def rows_text(rows: list[dict]) -> str:
               f"{fmt_pct(r['ci95_lo'])}-{fmt_pct(r['ci95_hi'])}", fmt_num(r["mean_steps"]),
               fmt_num(r["mean_time_steps"]), fmt_pct(r["train_self_loop_share"]), fmt_pct(r["eval_self_loop_share"]),
               fmt_num(r["lem_shifts"])] for r in rows]
-    return _table(head, lines)
+    return fixed_width(head, lines)
 
 
 def seed_rows_text(seed_rows: list[dict]) -> str:
@@ -198,13 +198,7 @@ def seed_rows_text(seed_rows: list[dict]) -> str:
     head = ["seed"] + list(RUNS)
     seeds = list(dict.fromkeys(r["seed"] for r in seed_rows))
     by = {(r["seed"], r["run"]): r for r in seed_rows}
-    return _table(head, [[str(sd)] + [fmt_pct(by[(sd, n)]["success"]) for n in RUNS] for sd in seeds])
-
-
-def _table(head, lines) -> str:
-    widths = [max(len(h), *(len(c[i]) for c in lines)) for i, h in enumerate(head)]
-    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
-    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*c) for c in lines])
+    return fixed_width(head, [[str(sd)] + [fmt_pct(by[(sd, n)]["success"]) for n in RUNS] for sd in seeds])
 
 
 def _diff(a: float, b: float) -> str:

@@ -59,8 +59,11 @@ def table_text(rows: list[dict], key_cols: list[str], paper_cols: list[tuple[str
             v = r.get(k)
             cells.append(fmt_pct(v) if "success" in k else fmt_num(v) if isinstance(v, float) else str(v or "-"))
         lines.append(cells)
+    return fixed_width(head, lines)
+
+
+def fixed_width(head: list[str], lines: list[list[str]]) -> str:
+    """Rows of cells under a header, each column as wide as its widest cell, a dashed rule below the header."""
     widths = [max(len(h), *(len(c[i]) for c in lines)) for i, h in enumerate(head)]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths)
-    out = [fmt.format(*head), fmt.format(*("-" * w for w in widths))]
-    out += [fmt.format(*c) for c in lines]
-    return "\n".join(out)
+    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*c) for c in lines])

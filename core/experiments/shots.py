@@ -26,7 +26,7 @@ import os
 import numpy as np
 
 from core.experiments.evaluate import draw_starts
-from core.experiments.rows import fmt_pct, write_csv
+from core.experiments.rows import fixed_width, fmt_pct, write_csv
 from core.experiments.table1 import MAPPING_CLASSES, count_mappings, marked_labels
 from core.files.atomic import atomic_write
 from core.files.qtable import validate_qtable
@@ -197,6 +197,4 @@ def counts_text(res: dict) -> str:
         cells.append(" / ".join(fmt_pct(x / sum(paper)) for x in paper) + f" of {sum(paper)}")
         cells.append(f"~{fmt_pct(PAPER_TEXT['correct'])} / - / {fmt_pct(PAPER_TEXT['wrong'])}")
         lines.append(cells)
-    widths = [max(len(h), *(len(c[i]) for c in lines)) for i, h in enumerate(head)]
-    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
-    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*c) for c in lines])
+    return fixed_width(head, lines)

@@ -13,7 +13,7 @@ import numpy as np
 from core.experiments.controllers import make_controller
 from core.experiments.evaluate import approach_angle, draw_starts, evaluate
 from core.experiments.policy import save_policy, train_policy
-from core.experiments.rows import fmt_pct, summary_row, write_csv
+from core.experiments.rows import fixed_width, fmt_pct, summary_row, write_csv
 from core.params import Params
 
 PAPER_TABLE2 = {
@@ -88,9 +88,7 @@ def by_angle_text(rows: list[dict]) -> str:
     head = ["approach angle (deg)", "starts"] + names
     lines = [[r["approach_angle"], f"{r['starts']} ({fmt_pct(r['share'])})"] + [fmt_pct(r[n]) for n in names]
              for r in rows]
-    widths = [max(len(h), *(len(c[i]) for c in lines)) for i, h in enumerate(head)]
-    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
-    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*c) for c in lines])
+    return fixed_width(head, lines)
 
 
 def _plot_table2(path, rows, episodes, seed, starts):
