@@ -22,6 +22,7 @@ import numpy as np
 import viser
 import viser.transforms as tf
 
+from core.learning.lem import SET_WORDS
 from core.params import Params
 from core.spaces import states as S
 
@@ -119,7 +120,7 @@ class FieldScene:
         if stages == 0:
             self.stage_label.text = "no curriculum: attempts start anywhere"
             return
-        words = STAGE_WORDS.get(curriculum, ())
+        words = SET_WORDS.get(curriculum, ())
         what = words[stage - 1] if stage - 1 < len(words) else ""
         self.stage_label.text = (f"LEM stage {stage}/{stages}: attempts start in S{stage} ({what})"
                                  + (", converged" if converged else ""))
@@ -153,8 +154,6 @@ class FieldScene:
 CAMERA_POSITION = (0.0, -3.05, 2.95)
 CAMERA_LOOK_AT = (0.0, 0.0, 0.0)
 CAMERA_FOV_DEG = 55.0  # vertical; viser's default is 75
-STAGE_WORDS = {"lem-goal-size": ("goal seen Near", "goal seen Middle", "goal seen Far"),
-               "lem-ball-position": ("ball seen at the centre", "ball seen left or right")}
 
 
 def start_set_points(curriculum: str, params: Params, grid: float = SET_GRID):

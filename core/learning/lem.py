@@ -28,6 +28,9 @@ import numpy as np
 from core.spaces import states as S
 
 CURRICULA = ("lem-goal-size", "lem-ball-position", "none")
+SET_WORDS = {"lem-goal-size": ("goal seen Near", "goal seen Middle", "goal seen Far"),
+             "lem-ball-position": ("ball seen at the centre", "ball seen left or right")}
+"What sets each curriculum's start sets S_1 .. S_m (``state_sets``) apart, in a few words (every set: ball and goal seen)."
 
 
 def state_sets(axis: str) -> list[np.ndarray]:

@@ -4,19 +4,13 @@ from __future__ import annotations
 import numpy as np
 from fastapi import APIRouter
 
-from core.learning.lem import CURRICULA, state_sets
+from core.learning.lem import CURRICULA, SET_WORDS, state_sets
 from core.spaces import states as S
 from core.spaces.actions import ACTION_LABELS
 
 from ..schemas import Spaces
 
 router = APIRouter(prefix="/api", tags=["status"])
-
-SET_WORDS = {
-    "lem-goal-size": ("goal Near (large in the image)", "goal Middle", "goal Far (small)"),
-    "lem-ball-position": ("ball at the centre of the image", "ball on the left or right"),
-}
-
 
 def spaces() -> dict:
     curricula = {}
