@@ -23,6 +23,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from core.learning.env import RESET_OPTIONS
 from core.learning.runner import action_cap
 from core.learning.vector_fields import (
     BatchMapping,
@@ -34,7 +35,7 @@ from core.params import Params
 from core.perception.factory import is_noisy, make_mapper, mapper_class_name, with_robot
 from core.perception.mapper import GeometricMapper
 from core.sim.robot import robot_model
-from core.sim.starts import sample_anywhere
+from core.sim.starts import check_placement, sample_anywhere
 from core.sim.topview import draw_field
 from core.sim.world import GOAL, NONE
 from core.spaces import states as S
@@ -164,7 +165,7 @@ class LemSoccerVectorEnv(VectorEnv):
     def _placement(self, options: dict, idx: np.ndarray):
         """(robot_xy, theta, ball_xy) rows for fields idx from options, checked as the single env
         checks them: both given, inside the field, finite, the ball clear of the robot's box."""
-        unknown = sorted(map(str, set(options) - {"robot", "ball"}))
+        unknown = sorted(map(str, set(options) - set(RESET_OPTIONS)))
         if unknown:
             raise ValueError(f"unknown reset options {', '.join(unknown)}; the options are 'robot' (x, y, theta), "
                              "'ball' (x, y) and 'reset_mask'")
@@ -181,20 +182,11 @@ class LemSoccerVectorEnv(VectorEnv):
         if robot.shape not in ((3,), (n, 3)) or ball.shape not in ((2,), (n, 2)):
             raise ValueError(f"'robot' is (x, y, theta) and 'ball' is (x, y), or arrays of {n} of them")
         robot, ball = np.broadcast_to(robot, (n, 3))[idx], np.broadcast_to(ball, (n, 2))[idx]
-        if not (np.isfinite(robot).all() and np.isfinite(ball).all()):
-            raise ValueError("robot and ball must be finite numbers")
-        fp = self.params.field
-        h = fp.half
-        if max(np.abs(robot[:, :2]).max(), np.abs(ball).max()) > h:
-            raise ValueError(f"robot and ball must be inside the field: |x|, |y| <= {h}")
-        # the ball's disc against the robot's box (length along the heading)
-        d = ball - robot[:, :2]
-        c, s = np.cos(robot[:, 2]), np.sin(robot[:, 2])
-        along, across = d[:, 0] * c + d[:, 1] * s, d[:, 1] * c - d[:, 0] * s
-        hl, hw = fp.robot_length / 2.0, fp.robot_width / 2.0
-        ox, oy = along - np.clip(along, -hl, hl), across - np.clip(across, -hw, hw)
-        if np.any(ox * ox + oy * oy < fp.ball_radius ** 2):
-            raise ValueError("the ball overlaps the robot's box")
+        for i, r, b in zip(idx.tolist(), robot.tolist(), ball.tolist()):
+            try:
+                check_placement(r, b, self.params)  # the single env's rule
+            except ValueError as exc:
+                raise ValueError(f"sub-env {i}: {exc}") from None
         return robot[:, :2], robot[:, 2], ball
 
     def _start(self, idx: np.ndarray, placement=None):
