@@ -151,9 +151,7 @@ def run_solo_drive(fields: int, seconds: float, seed: int = 0, clock=time.perf_c
     for i in range(fields):
         solo.place(i, robot[i], float(theta[i]), ball[i])
     idx = np.arange(fields)
-    fl, it = np.empty((fields, 11)), np.zeros((fields, 10), dtype=np.int64)
-    solo.gather(idx, rng.integers(9, size=fields), fl)
-    it[:, 0] = idx
+    fl, it = solo.flight(idx, rng.integers(9, size=fields))
     spaces = [solo._spaces[i] for i in range(fields)]
     steps = 0
     t0 = clock()

@@ -125,6 +125,18 @@ class SoloFields:
         self.ball_v[i] = 0.0
         self.apart[i] = 0  # contacts cached before the move may linger
 
+    def flight(self, idx: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The tables of fields idx beginning ``actions``: floats (columns ``_RX`` ...) and ints
+        (``_FI`` ...; their index, place in idx and apart count filled, the runner's columns 0)."""
+        k = len(idx)
+        fl = np.empty((k, _SIN + 1))
+        self.gather(idx, actions, fl)
+        it = np.zeros((k, _TRUNC + 1), dtype=np.int64)
+        it[:, _FI] = idx
+        it[:, _J] = np.arange(k)
+        it[:, _APART] = self.apart[idx]
+        return fl, it
+
     def gather(self, idx: np.ndarray, actions: np.ndarray, fl: np.ndarray) -> None:
         """Fields idx into the float table ``fl`` (columns ``_RX`` ...), beginning ``actions``."""
         fl[:, _RX:_BX] = self.robot_xy[idx]
@@ -297,16 +309,11 @@ class SoloRunner:
 
     def run(self, idx: np.ndarray, actions: np.ndarray):
         """(next_state, true_state, outcome, truncated, primitives) of each field of idx, in idx order."""
-        k, f, mapping, truth = len(idx), self.fields, self.mapping, self.truth
+        f, mapping, truth = self.fields, self.mapping, self.truth
         attempt_cap, cap = self.ap.max_primitives_per_attempt, self.action_cap
-        fl = np.empty((k, _SIN + 1))
-        f.gather(idx, actions, fl)
-        it = np.zeros((k, _TRUNC + 1), dtype=np.int64)
-        it[:, _FI] = idx
-        it[:, _J] = np.arange(k)
+        fl, it = f.flight(idx, actions)
         it[:, _START] = self.state[idx]
         it[:, _ATT] = self.attempt_primitives[idx]
-        it[:, _APART] = f.apart[idx]
         memory = mapping.memory_of(idx)
         done_fl, done_it, done_mem = np.empty_like(fl), np.empty_like(it), np.empty_like(memory)
         spaces = [f._spaces[i] for i in idx.tolist()]
