@@ -31,7 +31,7 @@ from core.perception.mapper import GeometricMapper
 from core.perception.scalar import FieldMapper
 from core.sim.field import Field
 from core.sim.robot import RobotModel
-from core.sim.world import NONE, World
+from core.sim.world import World
 from core.spaces.actions import LEFT_COMMAND, N_ACTIONS, RIGHT_COMMAND
 
 ENGINES = ("scalar", "batched")
@@ -76,9 +76,7 @@ class ScalarField:
         speed, turn = self.field.wheel_velocities(LEFT_COMMAND, RIGHT_COMMAND)  # Eqn 9, as ActionRunner
         self._speed, self._turn = speed.tolist(), turn.tolist()
         self.state = self.true_state = 0
-        self.action = -1
-        self.action_primitives = self.attempt_primitives = self.attempt_actions = self.total_primitives = 0
-        self.last_outcome = NONE
+        self.attempt_primitives = 0
 
     def seed(self, rng: np.random.Generator) -> None:
         """The generator the eccentric ball and the noise draw from from now on."""
@@ -91,17 +89,14 @@ class ScalarField:
         self.field.place(robot_xy, robot_theta, ball_xy)
         self.state = self.mapper.reset_and_map(self.field)
         self.true_state = self.state if self.truth is None else self.truth.reset_and_map(self.field)
-        self.action = -1
-        self.action_primitives = self.attempt_primitives = self.attempt_actions = 0
-        self.last_outcome = NONE
+        self.attempt_primitives = 0
         return self.state, self.true_state
 
     def act(self, action: int) -> Step:
         """One action: its primitive repeated until ``action_ends`` (paper 4.2), at most
         ``action_cap`` primitives (1 with ``actions="primitive"``)."""
-        a = self.action = _check_action(action)
+        a = _check_action(action)
         start = self.state
-        self.attempt_actions += 1
         field, mapper, truth, ap, pure = self.field, self.mapper, self.truth, self.ap, self._pure
         v, w = self._speed[a], self._turn[a]
         state, n = start, 0
@@ -122,10 +117,6 @@ class ScalarField:
         self.state = state
         if truth is None:
             self.true_state = state
-        self.action_primitives = n
-        self.total_primitives += n
-        self.action = -1
-        self.last_outcome = outcome
         return Step(state, self.true_state, outcome, bool(truncated), n)
 
     def pose(self) -> tuple[tuple[float, float, float], tuple[float, float]]:
