@@ -19,7 +19,7 @@ from core.params import Params
 
 from .limits import SnapshotBell, StreamSlots
 from .settings import ServeSettings, TrainSettings
-from .worker import TrainingWorker
+from .worker import Conflict, TrainingWorker
 
 
 class Services:
@@ -149,7 +149,7 @@ class EvaluationJob:
 
     def start(self, controller: str, episodes: int, seed: int = 0, starts: str = "paper", table: str = "learner",
               robot: str | None = None, trajectories: int = 0, label: str | None = None) -> dict:
-        """Begin an evaluation; ValueError if one is running or the controller cannot be built.
+        """Begin an evaluation; Conflict if one is running, ValueError if the controller cannot be built.
         ``table``: whose Q-table ``learned`` follows, the learner's or a lesson comparison run's
         (by its label); ``robot``: a robot preset (None: the run's); ``trajectories``: the first
         attempts whose paths come back with the result (for the lesson panel's top view)."""
@@ -178,7 +178,7 @@ class EvaluationJob:
                    "curriculum": settings["curriculum"]}
         with self._lock:
             if self.status == "running":
-                raise ValueError("an evaluation is running already: wait for its result (GET /api/evaluate)")
+                raise Conflict("an evaluation is running already: wait for its result (GET /api/evaluate)")
             self.status, self.request, self.result, self.error = "running", request, None, None
             self.started, self.finished = time.time(), None
             self._thread = threading.Thread(target=self._run, args=(ctrl, request), name="lemsoccer-evaluate",

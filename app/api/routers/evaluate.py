@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
 
+from ...worker import Conflict
 from ..dependencies import TOKEN_REQUIRED, ServicesDep
 from ..schemas import EvaluateRequest, EvaluationState
 
@@ -23,8 +24,10 @@ def start_evaluation(services: ServicesDep, body: EvaluateRequest | None = None)
     try:
         return services.evaluation.start(body.controller, body.episodes, body.seed, body.starts, body.table,
                                          body.robot, body.trajectories, body.label)
+    except Conflict as exc:
+        raise HTTPException(status_code=409, detail=str(exc)) from None
     except ValueError as exc:
-        raise HTTPException(status_code=409 if "running" in str(exc) else 400, detail=str(exc)) from None
+        raise HTTPException(status_code=400, detail=str(exc)) from None
 
 
 @router.get("/evaluate", response_model=EvaluationState)

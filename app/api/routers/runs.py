@@ -7,13 +7,12 @@ import io
 import json
 
 from fastapi import APIRouter, HTTPException, Path, Query, Response
-from fastapi.responses import JSONResponse
 
 from ...checkpoints import RUN_FILES, RUN_ID
-from ...gui import curve_rows
 from ...snapshot import finite
 from ..dependencies import ServicesDep
 from ..schemas import Metrics, RunInfo, Runs, content
+from .metrics import metrics_json
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 RunId = Path(pattern=RUN_ID, description="a saved run's id, as GET /api/runs lists it")
@@ -77,10 +76,5 @@ def run_metrics(services: ServicesDep, rid: str = RunId,
     """The run's learning curve as JSON (as ``GET /api/metrics``), for the page's overlay of saved runs."""
     doc = json.loads(_file(services, rid, "settings.json"))
     reader = csv.DictReader(io.StringIO(_file(services, rid, "metrics.csv").decode()))
-    columns = list(reader.fieldnames or [])
     rows = [{k: _number(v) for k, v in r.items()} for r in reader]
-    total = len(rows)
-    if max_points is not None:
-        rows = curve_rows(rows, max_points, doc.get("shifts", []))
-    return JSONResponse({"columns": columns, "count": len(rows), "total": total, "shifts": doc.get("shifts", []),
-                         "stages": doc.get("stages", 0), "metrics": rows})
+    return metrics_json(rows, {"shifts": doc.get("shifts", []), "stages": doc.get("stages", 0)}, max_points)
