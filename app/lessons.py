@@ -103,9 +103,8 @@ class Lesson(_Strict):
             patch = SettingsPatch.model_validate(self.settings)
             return TrainSettings().merged(patch.changes())
         except ValidationError as exc:
-            err = exc.errors()[0]
-            where = ".".join(str(x) for x in err.get("loc", ()))
-            raise ValueError(f"settings.{where}: {err['msg']}" if where else f"settings: {err['msg']}") from None
+            where, msg = _first_error(exc, strip=False)
+            raise ValueError(f"settings.{where}: {msg}" if where else f"settings: {msg}") from None
 
     def brief(self) -> dict:
         return {"id": self.id, "title": self.title, "section": self.section, "summary": self.summary}
@@ -142,10 +141,16 @@ def read_lesson(path: Path) -> Lesson:
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not JSON ({exc})") from None
     except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(x) for x in err.get("loc", ()))
-        msg = str(err.get("msg", "")).removeprefix("Value error, ")
+        where, msg = _first_error(exc)
         raise ValueError(f"{path}: {where}: {msg}" if where else f"{path}: {msg}") from None
+
+
+def _first_error(exc: ValidationError, strip: bool = True) -> tuple[str, str]:
+    """(where, what) of a validation's first error: its dotted location and message (without
+    pydantic's 'Value error, ' prefix unless ``strip`` is False)."""
+    err = exc.errors()[0]
+    msg = str(err.get("msg", ""))
+    return ".".join(str(x) for x in err.get("loc", ())), msg.removeprefix("Value error, ") if strip else msg
 
 
 @lru_cache(maxsize=4)

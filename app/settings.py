@@ -23,7 +23,7 @@ from .ports import is_loopback
 from .train_fields import DASHBOARD_ONLY, MAX_FIELDS, MODES, POLICIES, specs
 
 __all__ = ["CONFIG_SETTINGS", "MAX_FIELDS", "MODES", "POLICIES", "ServeEnvironment", "ServeSettings", "SettingsPatch",
-           "TrainSettings", "setting_rows", "settings_models", "train_config"]
+           "TrainSettings", "WATCH_HZ_RANGE", "setting_rows", "settings_models", "train_config"]
 
 
 class _TrainSettingsBase(BaseModel):
@@ -83,6 +83,10 @@ def train_config(s: TrainSettings) -> TrainConfig:
     return TrainConfig(**{**given, "fields": 1 if s.mode == "watch" else s.fields}).validate()
 
 
+WATCH_HZ_RANGE = (1.0, 240.0)
+"chosen: watch mode's pace, primitives a second (30: real time); the dashboard's choices lie within."
+
+
 class ServeSettings(BaseModel):
     """How ``lemsoccer serve`` runs. ``ServeSettings(...)`` takes the values given;
     ``ServeSettings.from_env(...)`` also reads every field from a ``LEMSOCCER_<NAME>``
@@ -98,7 +102,7 @@ class ServeSettings(BaseModel):
     "Port of the viser 3-D scene (0: any free port)."
     snapshot_hz: float = Field(5.0, gt=0.0, le=60.0)
     "Fast mode: views refreshed from snapshots this many times a second."
-    watch_hz: float = Field(30.0, gt=0.0, le=240.0)
+    watch_hz: float = Field(30.0, gt=0.0, le=WATCH_HZ_RANGE[1])
     "Watch mode: primitives per second (paper: one every 33 ms)."
     switch_interval_s: float = Field(0.001, gt=0.0, le=0.1)
     "sys.setswitchinterval while serving: short, so the idle servers answer quickly."

@@ -26,7 +26,7 @@ from pydantic import ValidationError
 
 from . import snapshot as snap
 from .session import EXPERIMENT, STEP_UNITS, NeedsWatchMode, Session
-from .settings import TrainSettings
+from .settings import WATCH_HZ_RANGE, TrainSettings
 
 
 class Refused(Exception):
@@ -244,14 +244,13 @@ class TrainingWorker:
         kept = []
         base = self.session.settings.model_dump()
         for c in self.session.comparisons:
-            if not self.runs.worth_keeping(c.trainer):
-                continue
             try:
-                kept.append(self.runs.save(c.trainer, c.settings(base), f"{reason} ({c.describe()})"))
-            except OSError as exc:
+                saved = self._save(c.trainer, c.settings(base), f"{reason} ({c.describe()})", f"comparison run {c.label}")
+            except Refused:
                 self._forget(None, kept)
-                raise Refused(f"could not save comparison run {c.label} first ({type(exc).__name__}: {exc}); "
-                              "nothing changed") from None
+                raise
+            if saved is not None:
+                kept.append(saved)
         return kept
 
     def _cmd_qtable(self, q: np.ndarray) -> None:
@@ -263,8 +262,9 @@ class TrainingWorker:
         self._message = text
 
     def _cmd_pace(self, watch_hz: float) -> None:
-        if not 1.0 <= watch_hz <= 240.0:
-            raise Refused("watch_hz must be in [1, 240]")
+        lo, hi = WATCH_HZ_RANGE
+        if not lo <= watch_hz <= hi:
+            raise Refused(f"watch_hz must be in [{lo:g}, {hi:g}]")
         self.watch_hz = float(watch_hz)
         self.watch_period = 1.0 / self.watch_hz
         self._message = f"watch mode: {self.watch_hz:g} primitives a second ({self.watch_hz / 30:.2g}x real time)"
@@ -272,13 +272,17 @@ class TrainingWorker:
     def _keep_run(self, reason: str) -> dict | None:
         """Save the learner's run before something replaces it (None: nothing to keep). A
         failure to save refuses the command: nothing is lost and nothing changes."""
-        t = self.session.trainer
-        if not self.runs.worth_keeping(t):
+        return self._save(self.session.trainer, self.session.settings.model_dump(), reason, "the current run")
+
+    def _save(self, trainer, settings: dict, reason: str, what: str) -> dict | None:
+        """Keep one trainer's run in the saved runs (None: nothing worth keeping); Refused naming
+        ``what`` if it cannot be written."""
+        if not self.runs.worth_keeping(trainer):
             return None
         try:
-            return self.runs.save(t, self.session.settings.model_dump(), reason)
+            return self.runs.save(trainer, settings, reason)
         except OSError as exc:
-            raise Refused(f"could not save the current run first ({type(exc).__name__}: {exc}); nothing changed") from None
+            raise Refused(f"could not save {what} first ({type(exc).__name__}: {exc}); nothing changed") from None
 
     def _extra(self) -> dict:
         return {"watch_hz": self.watch_hz}

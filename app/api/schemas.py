@@ -12,11 +12,10 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from core.experiments.controllers import CONTROLLERS
-
 from core.sim.robot import ROBOTS
 
 from ..lessons import Lesson
-from ..settings import MODES, TrainSettings
+from ..settings import MODES, WATCH_HZ_RANGE, TrainSettings
 
 RUN_STATES = ("idle", "running", "paused")
 
@@ -223,7 +222,8 @@ class EvaluationState(BaseModel):
 class Pace(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    watch_hz: float = Field(ge=1.0, le=240.0, description="watch mode: primitives per second (30: real time)")
+    watch_hz: float = Field(ge=WATCH_HZ_RANGE[0], le=WATCH_HZ_RANGE[1],
+                            description="watch mode: primitives per second (30: real time)")
 
 
 class StageSet(BaseModel):
