@@ -142,7 +142,10 @@ class Field:
         rest that nothing touched stays at rest where it was), which leaves it in the state
         ``World.drive`` puts it in: only the calls that would not change it are saved."""
         p, robot, ball = self.p, self.robot_body, self.ball
-        before = self._plain() if self._log is None else None
+        before = None
+        if self._log is None:  # _plain(), written out: a call costs a few per cent of a primitive here
+            before = (self.robot_x, self.robot_y, self.robot_theta, self.ball_x, self.ball_y, self.ball_vx,
+                      self.ball_vy, self.steps)
         vx, vy = v * self.cos, v * self.sin
         if vx != self._robot_vx or vy != self._robot_vy:
             robot.velocity = self._robot_vx, self._robot_vy = vx, vy
@@ -196,7 +199,7 @@ class Field:
             self._log.append((v, w, turn))
             if self._apart > self._persistence:  # every cached contact has expired
                 self._anchor = self._log = None
-        return self.outcome()
+        return outcome_of(self.robot_x, self.robot_y, self.ball_x, self.ball_y, self._half, self._goal_half)  # outcome()
 
     def outcome(self) -> int:
         return outcome_of(self.robot_x, self.robot_y, self.ball_x, self.ball_y, self._half, self._goal_half)
